@@ -44,8 +44,10 @@ DEMO_RIGS: tuple[str, ...] = ("mera", "merb")
 DEMO_ACCOUNTS: tuple[tuple[str, str, str], ...] = (
     ("demo", "kvres-demo", "reviewer"),
     ("admin", "kvres-admin", "admin"),
+    ("demo2", "kvres-demo2", "reviewer"),
 )
-"""(username, password, role) of the accounts the demo creates."""
+"""(username, password, role) of the accounts the demo creates: two reviewers, so that the
+scoring page's agreement section can be tried by reviewing as both."""
 
 
 @dataclass(frozen=True)
