@@ -6,7 +6,11 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
 SHARED ?= ../shared
 
-.PHONY: demo inspect test lint typecheck browser unit clean
+.PHONY: demo inspect test lint typecheck browser postgres unit clean
+
+# The API tests that run a second time against PostgreSQL (a throw-away server, tests/pg_server.py).
+PG_TESTS := $(addsuffix .py,$(addprefix tests/api/test_,database datasets detections export jobs \
+  reviews runner queue pipeline demo))
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV) || { \
@@ -36,13 +40,20 @@ typecheck: $(STAMP)
 
 unit: $(STAMP)
 	$(BIN)/pytest
+	KVRES_TEST_DATABASE=postgresql $(BIN)/pytest -q $(PG_TESTS)
 
 # The browser tests drive Debian's chromium; as root on a fresh machine it is installed here.
 browser:
 	@command -v chromium >/dev/null || { [ "$$(id -u)" = 0 ] && apt-get update -qq && \
 	  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; } || true
 
-test: lint typecheck browser unit
+# Debian's PostgreSQL server for the PostgreSQL run of the API tests, installed here as root.
+postgres:
+	@ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || command -v initdb >/dev/null || { \
+	  [ "$$(id -u)" = 0 ] && apt-get update -qq && \
+	  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq postgresql >/dev/null; } || true
+
+test: lint typecheck browser postgres unit
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache

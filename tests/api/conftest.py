@@ -1,7 +1,12 @@
-"""Each API test gets its own data folder and SQLite database, migrated at app start-up."""
+"""Each API test gets its own data folder and database, migrated at app start-up.
+
+The database is an SQLite file in the data folder, or, with ``KVRES_TEST_DATABASE=postgresql``,
+a new database on a throw-away PostgreSQL server started for the session (tests/pg_server.py).
+"""
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -10,6 +15,10 @@ from fastapi.testclient import TestClient
 
 from app.core.config import Settings
 from app.main import create_app
+from tests.pg_server import create_database, find_server_binaries, postgres_server
+
+BACKEND = os.environ.get("KVRES_TEST_DATABASE", "sqlite")
+_POSTGRES_ADMIN_URL: list[str] = []
 
 
 def make_settings(tmp_path: Path, **changes: object) -> Settings:
@@ -21,8 +30,30 @@ def make_settings(tmp_path: Path, **changes: object) -> Settings:
         "workers": 2,
         "job_poll_interval_s": 0.02,
     }
+    if BACKEND == "postgresql" and "database_url" not in changes:
+        values["database_url"] = create_database(_POSTGRES_ADMIN_URL[0])
     values.update(changes)
     return Settings(**values)  # type: ignore[arg-type]
+
+
+@pytest.fixture(scope="session", autouse=True)
+def database_backend() -> Iterator[str]:
+    """Start the PostgreSQL server when the tests run against it."""
+    if BACKEND == "sqlite":
+        yield BACKEND
+        return
+    if BACKEND != "postgresql":
+        pytest.fail(f"KVRES_TEST_DATABASE must be sqlite or postgresql, got {BACKEND!r}")
+    bin_dir = find_server_binaries()
+    if bin_dir is None:
+        message = "KVRES_TEST_DATABASE=postgresql but no PostgreSQL server (initdb) is installed"
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail(message)
+        pytest.skip(message)
+    with postgres_server(bin_dir) as url:
+        _POSTGRES_ADMIN_URL.append(url)
+        yield BACKEND
+        _POSTGRES_ADMIN_URL.clear()
 
 
 @pytest.fixture
