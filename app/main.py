@@ -42,7 +42,7 @@ def make_executor(settings: Settings) -> Executor:
 def create_app(settings: Settings | None = None, *, executor: Executor | None = None) -> FastAPI:
     """The app for ``settings`` (default: from the environment).
 
-    ``executor`` replaces the local pool (a Dask ``Client`` offers the same interface); the
+    ``executor`` replaces the local pool (any ``concurrent.futures.Executor``); the
     app shuts down only a pool it made itself.
     """
     settings = settings or get_settings()

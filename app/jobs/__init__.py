@@ -2,7 +2,7 @@
 
 A job kind (:class:`~app.jobs.base.JobKind`) splits a job into work items, runs each item
 with a picklable function in a ``concurrent.futures.Executor`` (a local process pool by
-default; a Dask distributed client offers the same interface) and stores each result in the
+default, or any other executor) and stores each result in the
 database from the runner, idempotently. :class:`~app.jobs.runner.JobRunner` claims queued
 jobs, reports progress, log lines, result and error, honours cancels, and on start puts back
 in the queue the jobs that were running when the server stopped: their plan leaves out the

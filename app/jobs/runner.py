@@ -1,7 +1,7 @@
 """The job runner: claims queued jobs and runs their items in a ``concurrent.futures.Executor``.
 
 The runner is written against the ``Executor`` interface only (``submit`` and futures), so a
-``ProcessPoolExecutor``, a ``ThreadPoolExecutor`` or a Dask distributed ``Client`` can run the
+``ProcessPoolExecutor`` (the default) or a ``ThreadPoolExecutor`` (the tests) can run the
 work. Results are stored by the runner, one transaction per item that also advances the
 job's progress: a job interrupted at any moment has its stored items and a matching count.
 

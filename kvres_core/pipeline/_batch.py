@@ -83,7 +83,7 @@ def process_dataset(
     model_set_name : str
         A key of ``dataset.model_sets``.
     executor : concurrent.futures.Executor, optional
-        Runs the poses (a Dask client's executor works too). Default: a process pool of
+        Runs the poses (any ``concurrent.futures.Executor``). Default: a process pool of
         ``max_workers`` processes, or the calling process when ``max_workers`` is 1.
     max_workers : int, optional
         For the default pool; default the machine's CPU count.
