@@ -30,8 +30,9 @@ from kvres_core.fiducials import fiducial_to_json
 from kvres_core.sim.background import Site
 from kvres_core.sim.effects import Effect, effect_to_dict, parse_effect
 from kvres_core.sim.imaging import Exposure, Sensor, blur, downsample_2x2, expose, quantise
+from kvres_core.sim.pose_scene import PlateLook, build_scene, fiducial_truth
 from kvres_core.sim.poses import lab_poses, sample_poses
-from kvres_core.sim.render import PlateLook, Renderer, build_scene, fiducial_truth
+from kvres_core.sim.render import Renderer
 from kvres_core.sim.scenario import NuisanceRates, draw_look, mission_schedule, sun_direction
 from kvres_core.sim.scene import Lighting
 from kvres_core.sim.world import Rig, TrueWorld, lab_rig, mer_rig, true_world

@@ -22,7 +22,7 @@ import numpy.typing as npt
 from kvres_core.errors import ConfigurationError
 from kvres_core.sim.background import Site
 from kvres_core.sim.imaging import Exposure
-from kvres_core.sim.render import PlateLook
+from kvres_core.sim.pose_scene import PlateLook
 from kvres_core.sim.scene import Lighting
 
 __all__ = [
