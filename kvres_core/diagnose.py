@@ -31,8 +31,11 @@ in the model, what is left of one of them may be a second cause (a joint-2 offse
 one camera look alike, and both may have happened).
 
 Measure. The held-out kinematic-vision residual (3D, mm: vision minus kinematic, rover frame)
-with the nominal model and with the model extended by the findings, strongest first and
-cumulatively; ``gain = 1 - after / nominal`` (spec: batch report).
+with the nominal model and with the model extended by the findings, strongest first (each
+the one that, added to the stronger ones, gives the best criterion) and cumulatively;
+``gain = 1 - after / nominal`` (spec: batch report). The held-out rows are by default spread
+evenly over the sols (:func:`~kvres_core.findings.split_train_test`), so that a change late in
+the mission is both fitted and checked.
 
 Estimates follow the spec's sign convention: what happened to the world relative to the
 nominal model (the true joint angle is the commanded one plus ``offset_rad``).
@@ -367,6 +370,25 @@ def _refine(
     return coef, sigma2, r[prob.train]
 
 
+def _strength_order(prob: _Problem, terms: Sequence[Term]) -> list[int]:
+    """Indices of ``terms``, strongest first: each the one that, added to the ones before it,
+    gives the best criterion (BIC, as in the selection).
+
+    Unlike the RSS each removes with all the others kept, this order is not upset by findings
+    that are partly collinear (two of them may each look weak while the other stays), and it
+    is the order in which the cumulative held-out gains are reported.
+    """
+    left = list(range(len(terms)))
+    chosen: list[int] = []
+    while left:
+        crit = []
+        for i in left:
+            subset = [terms[j] for j in [*chosen, i]]
+            crit.append(prob.criterion(prob.fit(subset).rss, _params(subset, prob), 1))
+        chosen.append(left.pop(int(np.argmin(crit))))
+    return chosen
+
+
 def _unscale(
     term: Term, coef: FloatArray, se: FloatArray, scale: float
 ) -> tuple[FloatArray, FloatArray, FloatArray | None, FloatArray | None]:
@@ -399,7 +421,7 @@ def diagnose(
     max_findings: int = 4,
     confound_bic: float = 10.0,
     confound_fraction: float = 0.98,
-    min_poses: int = 10,
+    min_poses: int | None = None,
     min_train_poses: int = 8,
     spec_mm: float = 10.0,
     refine_iterations: int = 3,
@@ -417,8 +439,11 @@ def diagnose(
     model_set : ModelSet, optional
         The nominal camera models (required for image measurements).
     train : (N,) array_like of bool, optional
-        Training rows; the rest are held out. By default a random split (``test_fraction``,
-        ``seed``).
+        Training rows; the rest are held out. By default ``test_fraction`` of the poses,
+        spread evenly over the sols (:func:`split_train_test` with ``seed``).
+    test_fraction : float
+    seed : int or numpy.random.Generator
+        Seed of the default split.
     causes : sequence of Cause, optional
         Candidates; by default every cause of the vocabulary that applies
         (:func:`~kvres_core.causes.candidate_causes`).
@@ -429,8 +454,10 @@ def diagnose(
     max_findings : int
     confound_bic, confound_fraction : float
         When another cause counts as confounded with a finding (module docs).
-    min_poses : int
-        Least number of training poses on each side of an onset.
+    min_poses : int, optional
+        Least number of training poses on each side of an onset; by default
+        max(3, round(0.08 · training poses)), so that an onset late in a small mission (a
+        dozen poses after it, 8 of them training ones) can still be placed.
     min_train_poses : int
         Fewer training poses (or fewer than 2 held out) give ``ok=False``.
     spec_mm : float
@@ -461,7 +488,7 @@ def diagnose(
     world0 = world_from_models(arm, fiducials, **cams)
     name = model_set.name if model_set is not None else ""
     if train is None:
-        train_mask = split_train_test(meas.n, test_fraction=test_fraction, seed=seed)
+        train_mask = split_train_test(meas.n, test_fraction=test_fraction, seed=seed, sol=meas.sol)
     else:
         train_mask = np.asarray(train, dtype=bool)
         if train_mask.shape != (meas.n,):
@@ -490,6 +517,10 @@ def diagnose(
             False, reason, name, meas.kind, baseline, (), empty, world0, math.nan, train_mask
         )
 
+    if min_poses is None:
+        min_poses = max(3, round(0.08 * n_train))
+    elif min_poses < 1:
+        raise ValueError(f"min_poses must be >= 1, got {min_poses!r}")
     candidates = tuple(causes) if causes is not None else candidate_causes(world0, kind=meas.kind)
     jac = {c: j * c.kind.step for c, j in cause_jacobians(world0, meas, candidates).items()}
     sizes = {c: float(np.sqrt(np.nanmean(j**2))) for c, j in jac.items()}
@@ -555,7 +586,7 @@ def diagnose(
                 p_value=p_values[i],
             )
         )
-    drafts.sort(key=lambda f: -f.delta_rss)
+    drafts = [drafts[i] for i in _strength_order(prob, terms)]
     test = meas.subset(~train_mask)
     findings: list[Finding] = []
     held_after = held_nominal

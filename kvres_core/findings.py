@@ -252,13 +252,56 @@ class Diagnosis:
 
 
 def split_train_test(
-    n: int, *, test_fraction: float = 0.3, seed: int | np.random.Generator = 0
+    n: int,
+    *,
+    test_fraction: float = 0.3,
+    seed: int | np.random.Generator = 0,
+    sol: npt.ArrayLike | None = None,
 ) -> BoolArray:
-    """A random training mask of ``n`` rows with about ``test_fraction`` held out."""
+    """A training mask of ``n`` rows, about ``test_fraction`` held out, spread evenly over sols.
+
+    The rows are ordered by ``sol`` (ties, and with ``sol`` None the whole order, broken at
+    random), cut into m = round(test_fraction · n) runs of nearly equal length, and one row of
+    each run, drawn at random, is held out (stratified sampling). So every stretch of the
+    mission has its share in both halves: a change late in the mission has training rows to
+    be fitted on and held-out rows to be checked on, whatever the seed.
+
+    Parameters
+    ----------
+    n : int
+    test_fraction : float
+        In (0, 1).
+    seed : int or numpy.random.Generator
+    sol : (n,) array_like, optional
+        The rows' sols; without them the split is a random one.
+
+    Returns
+    -------
+    (n,) ndarray of bool
+        True for the training rows.
+
+    >>> mask = split_train_test(10, test_fraction=0.3, sol=np.arange(10.0))
+    >>> int(np.sum(~mask)), bool(np.any(~mask[:4]) and np.any(~mask[-4:]))
+    (3, True)
+    """
     if not 0.0 < test_fraction < 1.0:
         raise ValueError(f"test_fraction must lie in (0, 1), got {test_fraction!r}")
+    if n < 0:
+        raise ValueError(f"n must be >= 0, got {n!r}")
     rng = np.random.default_rng(seed)
-    order = rng.permutation(n)
+    shuffled = rng.permutation(n)
+    if sol is None:
+        order = shuffled
+    else:
+        s = np.asarray(sol, dtype=np.float64)
+        if s.shape != (n,):
+            raise ValueError(f"sol must have shape ({n},), got {s.shape}")
+        order = shuffled[np.argsort(s[shuffled], kind="stable")]
+    m = round(test_fraction * n)
     train = np.ones(n, dtype=bool)
-    train[order[: round(test_fraction * n)]] = False
+    if m == 0:
+        return train
+    edges = np.round(np.linspace(0.0, n, m + 1)).astype(np.int64)
+    picks = edges[:-1] + np.floor(rng.random(m) * np.diff(edges)).astype(np.int64)
+    train[order[picks]] = False
     return train

@@ -115,6 +115,46 @@ def test_onsets_and_drifts_are_timed(text: str, seed: int) -> None:
     assert result.findings[0].form == ("drift" if effect.drift_per_sol else "step")
 
 
+LATE = [
+    ("joint_offset:joint=2,offset_rad=0.003,onset_sol=795", 202, 2),
+    ("camera_rotation:camera=right,rotation_rad=[0.001,0.004,0.002],onset_sol=795", 204, 0),
+    ("tool_offset:fiducial=mbcp,translation_m=[0.003,0,0.001],onset_sol=790", 209, 1),
+]
+
+
+@pytest.mark.parametrize(("text", "seed", "pose_seed"), LATE)
+def test_late_onset_in_a_small_mission_is_timed(text: str, seed: int, pose_seed: int) -> None:
+    # the last 12 % of the sols hold about 11 of 90 poses: the split must leave some of them
+    # on both sides, and the onset scan must accept a step with that few after it
+    effect = parse_effect(text)
+    scene = make_scene([effect], seed=seed, n_poses=90, pose_seed=pose_seed)
+    assert effect.onset_sol is not None
+    after = int(np.sum(scene.measurements.sol >= effect.onset_sol))
+    assert 9 <= after <= 14, after
+    result = run(scene, seed=pose_seed)
+    assert result.findings, text
+    _check_found(result.findings[0], effect)
+    assert result.findings[0].form == "step"
+
+
+def test_default_split_is_spread_over_the_sols() -> None:
+    sol = np.sort(np.random.default_rng(3).integers(0, 900, 90)).astype(float)
+    for seed in range(5):
+        train = split_train_test(90, test_fraction=0.3, seed=seed, sol=sol[::-1].copy())
+        assert np.sum(~train) == 27
+        # every tenth of the mission (9 poses by sol) holds 2 to 4 of the held-out ones
+        held = (~train)[::-1]
+        counts = [int(np.sum(held[i : i + 9])) for i in range(0, 90, 9)]
+        assert min(counts) >= 2 and max(counts) <= 4, counts
+    masks = {tuple(split_train_test(90, seed=s, sol=sol)) for s in range(5)}
+    assert len(masks) == 5  # the seed still draws the split
+    assert np.array_equal(
+        split_train_test(90, seed=7, sol=sol), split_train_test(90, seed=7, sol=sol)
+    )
+    with pytest.raises(ValueError, match="sol must have shape"):
+        split_train_test(90, sol=sol[:5])
+
+
 def test_two_causes_at_once_are_both_found() -> None:
     effects = [
         parse_effect("camera_rotation:camera=left,rotation_rad=[0.002,-0.004,0.002],onset_sol=500"),
