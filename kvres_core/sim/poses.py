@@ -194,6 +194,7 @@ def lab_poses(
     n_positions: int = 69,
     azimuths_rad: tuple[float, ...] = (-0.25, 0.0, 0.25),
     elevations_rad: tuple[float, ...] = (0.0, 0.25, 0.5),
+    max_rounds: int = 200,
 ) -> tuple[FloatArray, list[tuple[int, float, float]]]:
     """The lab grid: ``n_positions`` tool positions times each (azimuth, elevation).
 
@@ -205,11 +206,26 @@ def lab_poses(
     kept when the solution reaches the target to 0.1 mm and 0.1 mrad; a position is kept when
     all its orientations are.
 
+    Placements are drawn in rounds of 4 per missing position, up to ``max_rounds`` rounds.
+    Only about 5 % of the lab rig's placements are kept with the default orientations (most
+    fail the first one, 0.25 rad to the left, often at the shoulder's limit), so the last
+    missing position gets few draws a round and may need many rounds: a limit of 20 rounds
+    left seeds 0 and 6 one position short of 24. The rounds are the same for any limit, so a
+    grid found within fewer rounds does not depend on ``max_rounds``.
+
     Returns
     -------
     joint_angles : (M, J) ndarray
     labels : list of (position index, azimuth, elevation)
+
+    Raises
+    ------
+    RuntimeError
+        When ``max_rounds`` rounds do not give ``n_positions`` positions (with the defaults,
+        a chance of some 1e-13).
     """
+    if max_rounds < 1:
+        raise ValueError(f"max_rounds must be >= 1, got {max_rounds!r}")
     lo = np.array([j.min_rad for j in rig.arm.joints])
     hi = np.array([j.max_rad for j in rig.arm.joints])
     centre_in_tool = np.mean([f.xyz_m for f in rig.fiducials], axis=0)
@@ -217,7 +233,7 @@ def lab_poses(
     out_q: list[FloatArray] = []
     labels: list[tuple[int, float, float]] = []
     index = 0
-    for _ in range(20):
+    for _ in range(max_rounds):
         if index >= n_positions:
             break
         draws = sample_poses(rig, {"placement": 4 * (n_positions - index)}, rng)
@@ -276,5 +292,8 @@ def lab_poses(
                     labels.append((index, az, el))
                 index += 1
     if index < n_positions:
-        raise RuntimeError(f"found only {index} of {n_positions} lab positions")
+        raise RuntimeError(
+            f"found only {index} of {n_positions} lab positions in "
+            f"max_rounds={max_rounds} rounds of draws"
+        )
     return np.asarray(out_q), labels
