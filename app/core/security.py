@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import hmac
 import secrets
+from collections.abc import MutableMapping
+from typing import Any
 
 from argon2 import PasswordHasher
 from argon2.exceptions import InvalidHashError, VerificationError, VerifyMismatchError
@@ -18,6 +20,7 @@ __all__ = [
     "CSRF_HEADER",
     "hash_password",
     "new_csrf_token",
+    "session_csrf_token",
     "tokens_match",
     "verify_password",
 ]
@@ -44,6 +47,15 @@ def verify_password(password_hash: str, password: str) -> bool:
 def new_csrf_token() -> str:
     """A fresh random token for one session."""
     return secrets.token_urlsafe(32)
+
+
+def session_csrf_token(session: MutableMapping[str, Any]) -> str:
+    """The session's CSRF token, made (and kept in the session) on first use."""
+    token = session.get("csrf_token")
+    if not isinstance(token, str):
+        token = new_csrf_token()
+        session["csrf_token"] = token
+    return token
 
 
 def tokens_match(expected: str | None, given: str | None) -> bool:

@@ -6,6 +6,7 @@ A page asked for without a login redirects to ``/login?next=...``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 from urllib.parse import quote
@@ -13,14 +14,15 @@ from urllib.parse import quote
 from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from fastapi.templating import Jinja2Templates
+from sqlalchemy.orm import Session
 
 from app.api.deps import SessionDep
-from app.core.security import new_csrf_token
+from app.core.security import session_csrf_token
 from app.models import User
 from app.services.catalog import list_datasets, list_model_sets, list_rigs
 from kvres_core import __version__
 
-__all__ = ["STATIC_DIR", "TEMPLATES_DIR", "router", "templates"]
+__all__ = ["STATIC_DIR", "TEMPLATES_DIR", "add_pages", "router", "templates"]
 
 _ROOT = Path(__file__).resolve().parents[2]
 TEMPLATES_DIR = _ROOT / "templates"
@@ -39,14 +41,6 @@ _NAV = (
     ("diagnosis", "/diagnosis", "Diagnosis"),
     ("export", "/export", "Export"),
 )
-
-
-def _csrf(request: Request) -> str:
-    token = request.session.get("csrf_token")
-    if not isinstance(token, str):
-        token = new_csrf_token()
-        request.session["csrf_token"] = token
-    return token
 
 
 def _user(request: Request, session: SessionDep) -> User | None:
@@ -72,7 +66,7 @@ def _page(request: Request, session: SessionDep, name: str, page: str, **context
         name,
         {
             "user": user,
-            "csrf_token": _csrf(request),
+            "csrf_token": session_csrf_token(request.session),
             "nav": _NAV,
             "page": page,
             "version": __version__,
@@ -88,35 +82,46 @@ def login_page(request: Request, next: str = "/") -> Response:
     return templates.TemplateResponse(
         request,
         "login.html",
-        {"csrf_token": _csrf(request), "next": safe_next, "version": __version__, "nav": ()},
+        {
+            "csrf_token": session_csrf_token(request.session),
+            "next": safe_next,
+            "version": __version__,
+            "nav": (),
+        },
     )
 
 
-@router.get("/", response_class=HTMLResponse)
-def dashboard_page(request: Request, session: SessionDep) -> Response:
-    return _page(request, session, "dashboard.html", "dashboard")
+def _page_route(page: str) -> Callable[[Request, Session], Response]:
+    """The handler of one page: ``templates/<page>.html`` through :func:`_page`."""
+
+    def show(request: Request, session: SessionDep) -> Response:
+        return _page(request, session, f"{page}.html", page)
+
+    return show
 
 
-@router.get("/review", response_class=HTMLResponse)
-def review_page(request: Request, session: SessionDep) -> Response:
-    return _page(request, session, "review.html", "review")
+def add_pages(router: APIRouter, **paths: str) -> None:
+    """Serve each page ``name=path`` at ``path`` as the route ``<name>_page``.
+
+    The page is ``templates/<name>.html`` rendered by :func:`_page` (login redirect,
+    catalogue, CSRF token) with ``page=name`` (the active tab of the navigation).
+    """
+    for page, path in paths.items():
+        router.add_api_route(
+            path,
+            _page_route(page),
+            methods=["GET"],
+            response_class=HTMLResponse,
+            name=f"{page}_page",
+        )
 
 
-@router.get("/trend", response_class=HTMLResponse)
-def trend_page(request: Request, session: SessionDep) -> Response:
-    return _page(request, session, "trend.html", "trend")
-
-
-@router.get("/scoring", response_class=HTMLResponse)
-def scoring_page(request: Request, session: SessionDep) -> Response:
-    return _page(request, session, "scoring.html", "scoring")
-
-
-@router.get("/export", response_class=HTMLResponse)
-def export_page(request: Request, session: SessionDep) -> Response:
-    return _page(request, session, "export.html", "export")
-
-
-@router.get("/diagnosis", response_class=HTMLResponse)
-def diagnosis_page(request: Request, session: SessionDep) -> Response:
-    return _page(request, session, "diagnosis.html", "diagnosis")
+add_pages(
+    router,
+    dashboard="/",
+    review="/review",
+    trend="/trend",
+    scoring="/scoring",
+    export="/export",
+    diagnosis="/diagnosis",
+)

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import io
+import re
 import zipfile
 from pathlib import Path
 
@@ -8,7 +9,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app.core.config import Settings
-from app.models import Dataset
+from app.models import Dataset, Rig
 from tests.api.conftest import make_settings
 from tests.factories import (
     add_detection_rows,
@@ -57,6 +58,44 @@ def test_page_escapes_dataset_names(client: TestClient) -> None:
     text = client.get("/review").text
     assert "<script>alert(1)</script>" not in text
     assert "&lt;script&gt;alert(1)&lt;/script&gt;" in text
+
+
+# the pages whose forms pick a dataset, and whether they also pick a model set on the server
+PICKERS = {
+    "/review": True,
+    "/trend": True,
+    "/scoring": False,
+    "/export": False,
+    "/refit": True,
+    "/compare": True,
+    "/diagnosis": True,
+}
+
+
+def _options(text: str, name: str) -> list[tuple[str, str]]:
+    select = re.search(rf'<select name="{name}"[^>]*>(.*?)</select>', text, re.S)
+    assert select is not None, name
+    return re.findall(r'<option value="([^"]*)"[^>]*>([^<]*)</option>', select.group(1))
+
+
+@pytest.mark.parametrize("path", PICKERS)
+def test_page_pickers_offer_every_dataset_and_model_set(client: TestClient, path: str) -> None:
+    catalogue = [add_detection_rows(client, poses=1) for _ in range(2)]
+    with sessions(client)() as session:
+        rigs = [session.get(Rig, rows["rig_id"]).name for rows in catalogue]  # type: ignore[union-attr]
+    make_user(client, "rev")
+    login(client, "rev")
+    text = client.get(path).text
+    datasets = sorted(v for v, _ in _options(text, "dataset_id") if v)
+    assert datasets == sorted(str(rows["dataset_id"]) for rows in catalogue)
+    model_sets = sorted((v, label) for v, label in _options(text, "model_set_id") if v)
+    if PICKERS[path]:
+        assert model_sets == sorted(
+            (str(rows["model_set_id"]), f"atlo v1 · {rig}")
+            for rows, rig in zip(catalogue, rigs, strict=True)
+        )
+    else:
+        assert model_sets == []  # the page script fills it for the chosen dataset
 
 
 def test_static_files_and_vendored_uplot_are_served(client: TestClient) -> None:

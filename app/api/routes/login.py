@@ -6,19 +6,11 @@ from fastapi import APIRouter, Request
 
 from app.api.deps import CurrentUser, SessionDep
 from app.core.errors import AppError
-from app.core.security import new_csrf_token
+from app.core.security import session_csrf_token
 from app.schemas import LoginIn, SessionOut, UserOut
 from app.services.users import authenticate
 
 router = APIRouter(tags=["login"])
-
-
-def _csrf(request: Request) -> str:
-    token = request.session.get("csrf_token")
-    if not isinstance(token, str):
-        token = new_csrf_token()
-        request.session["csrf_token"] = token
-    return token
 
 
 @router.get("/session")
@@ -29,7 +21,8 @@ def read_session(request: Request, session: SessionDep) -> SessionOut:
     user_id = request.session.get("user_id")
     user = None if user_id is None else session.get(User, user_id)
     return SessionOut(
-        user=None if user is None else UserOut.model_validate(user), csrf_token=_csrf(request)
+        user=None if user is None else UserOut.model_validate(user),
+        csrf_token=session_csrf_token(request.session),
     )
 
 
@@ -41,13 +34,15 @@ def login(request: Request, session: SessionDep, body: LoginIn) -> SessionOut:
         raise AppError("bad_credentials")
     request.session.clear()
     request.session["user_id"] = user.id
-    return SessionOut(user=UserOut.model_validate(user), csrf_token=_csrf(request))
+    return SessionOut(
+        user=UserOut.model_validate(user), csrf_token=session_csrf_token(request.session)
+    )
 
 
 @router.post("/logout")
 def logout(request: Request) -> SessionOut:
     request.session.clear()
-    return SessionOut(user=None, csrf_token=_csrf(request))
+    return SessionOut(user=None, csrf_token=session_csrf_token(request.session))
 
 
 @router.get("/users/me")
