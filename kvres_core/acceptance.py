@@ -329,8 +329,9 @@ def fit_acceptance(
             guard = float(np.quantile(good_values, q))
             grid = np.append(grid, guard)
         grid = np.unique(grid)
-        if sense == "min":
-            grid = grid[::-1]  # from loose (low) to tight (high)
+        # Candidates run from loose to tight: a minimum rises, a maximum falls.
+        if sense == "max":
+            grid = grid[::-1]
         candidates[m] = grid
         floor[m] = 0 if guard is None else int(np.flatnonzero(grid == guard)[0]) + 1
         rows = [np.ones(n, dtype=bool)]

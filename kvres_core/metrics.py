@@ -7,6 +7,10 @@ of it is saturated), by the score map (peak height, sharpness, the best separate
 how far the peak moved from the prediction) and, once both images are in, by the ray gap of
 the triangulated point. :mod:`kvres_core.acceptance` turns these into an automatic verdict.
 
+Scoring a verdict needs labels: :func:`is_correct` (within a tolerance of the true centre) and,
+for simulated data, :func:`is_detectable` (whether any detector could be asked to find the
+plate in that image), which judges from the true geometry only, never from the detector.
+
 Every metric is a float with its unit in its name; NaN means "not available" (no ray gap for
 a single image, no peak for a failed detection), which an acceptance rule treats as failing.
 
@@ -28,15 +32,20 @@ import numpy.typing as npt
 
 from kvres_core._checks import as_float_array
 from kvres_core.detect import Detection, edge_points, sample_image
+from kvres_core.fiducials import plane_basis
 from kvres_core.template import CameraLike, Resolution, Template
 
 __all__ = [
     "DEFAULT_TOLERANCE_PX",
+    "MAX_DETECTABLE_VIEW_ANGLE_DEG",
     "METRIC_NAMES",
+    "MIN_DETECTABLE_MINOR_PX",
     "DetectionMetrics",
     "detection_metrics",
     "is_correct",
+    "is_detectable",
     "metrics_table",
+    "ring_minor_radius_px",
     "saturation_level",
 ]
 
@@ -46,6 +55,14 @@ BoolArray = npt.NDArray[np.bool_]
 DEFAULT_TOLERANCE_PX: dict[str, float] = {"full": 1.0, "half": 0.5}
 """A detection is correct within this distance of the true centre (KVRes: 1 px at full
 resolution, 0.5 px at half)."""
+
+MAX_DETECTABLE_VIEW_ANGLE_DEG = 75.0
+"""A plate seen more obliquely than this is not counted as detectable (see
+:func:`is_detectable`)."""
+
+MIN_DETECTABLE_MINOR_PX = 1.5
+"""A plate whose innermost ring projects to a shorter minor semi-axis than this, in pixels of
+the image, is not counted as detectable (see :func:`is_detectable`)."""
 
 
 @dataclass(frozen=True)
@@ -284,3 +301,103 @@ def is_correct(
     with np.errstate(invalid="ignore"):
         distance = np.linalg.norm(detected - truth, axis=-1)
         return np.asarray(distance <= tol)
+
+
+def ring_minor_radius_px(
+    camera: CameraLike,
+    centre_in_rover: npt.ArrayLike,
+    normal_in_rover: npt.ArrayLike,
+    radius_m: float,
+    *,
+    n_samples: int = 72,
+) -> FloatArray:
+    """The minor semi-axis, in pixels, of the image of a circle on a plate.
+
+    Parameters
+    ----------
+    camera : camera model
+        At the image's resolution (a half-resolution model for half-resolution images).
+    centre_in_rover, normal_in_rover : (..., 3) array_like
+        The circle's centre and its plane's normal, rover frame.
+    radius_m : float
+        The circle's radius.
+    n_samples : int
+        Points sampled on the circle.
+
+    Returns
+    -------
+    (...) ndarray
+        The smallest distance from the image of the centre to the image of a point of the
+        circle (NaN where a point does not project).
+    """
+    if not radius_m > 0.0:
+        raise ValueError(f"radius_m must be positive, got {radius_m!r}")
+    if n_samples < 8:
+        raise ValueError(f"n_samples must be at least 8, got {n_samples!r}")
+    centre = as_float_array(centre_in_rover, ("*", 3), name="centre_in_rover")
+    normal = as_float_array(normal_in_rover, ("*", 3), name="normal_in_rover")
+    centre, normal = np.broadcast_arrays(centre, normal)
+    lead = centre.shape[:-1]
+    centres, normals = centre.reshape(-1, 3), normal.reshape(-1, 3)
+    angles = np.linspace(0.0, 2.0 * np.pi, n_samples, endpoint=False)
+    out = np.empty(centres.shape[0])
+    for k, (c, n) in enumerate(zip(centres, normals, strict=True)):
+        u, v = plane_basis(n)
+        ring = c + radius_m * (np.cos(angles)[:, None] * u + np.sin(angles)[:, None] * v)
+        uv, _ = camera.project(np.vstack([c[None, :], ring]))
+        uv = np.asarray(uv, dtype=np.float64)
+        out[k] = float(np.min(np.linalg.norm(uv[1:] - uv[0], axis=1)))
+    return out.reshape(lead)
+
+
+def is_detectable(
+    *,
+    visible: npt.ArrayLike,
+    view_angle_deg: npt.ArrayLike,
+    inner_minor_px: npt.ArrayLike,
+    max_view_angle_deg: float = MAX_DETECTABLE_VIEW_ANGLE_DEG,
+    min_minor_px: float = MIN_DETECTABLE_MINOR_PX,
+) -> BoolArray:
+    """Whether plates were truly visible and detectable, from the true geometry only.
+
+    Parameters
+    ----------
+    visible : (...) array_like of bool
+        The plate is in the image, faces the camera and nothing hides its centre (the
+        simulator's truth.json ``visible``).
+    view_angle_deg : (...) array_like
+        True angle between the plate's normal and the ray to the camera.
+    inner_minor_px : (...) array_like
+        True minor semi-axis of the innermost ring's image, pixels of the image
+        (:func:`ring_minor_radius_px`).
+    max_view_angle_deg, min_minor_px : float
+        The limits (:data:`MAX_DETECTABLE_VIEW_ANGLE_DEG`, :data:`MIN_DETECTABLE_MINOR_PX`).
+
+    Returns
+    -------
+    (...) ndarray of bool
+
+    Notes
+    -----
+    The yield target ("accept >= 90 % of the plates that are truly visible and detectable",
+    issue 4) counts a plate when all three hold:
+
+    - *visible*: a plate out of the image, turned away or behind the arm is not there to find;
+    - *view angle* at most 75 deg: beyond it the rings' images are slivers, foreshortened to
+      under a quarter of their width;
+    - the innermost ring's image at least 1.5 px in minor semi-axis: the score (KVRes eq. 3)
+      reads each ring 1 px inside and outside its edge, so below this the inside reads of the
+      inner ring's two near sides fall within a pixel of each other, on a disc whose two edges
+      the optics (0.6 px blur) and, at half resolution, the 2x2 averaging have merged. Only
+      half-resolution images of oblique or distant plates fall below it.
+
+    Saturation and low contrast are not clauses: on the simulated sets a plate whose face
+    saturates still shows its dark ring (the detector finds nine in ten of them), and the
+    weakest ring step (low exposure and dust together) stays several times the per-pixel
+    noise, summed over every sample of the ring, so such plates count as detectable.
+    """
+    seen = np.asarray(visible, dtype=bool)
+    angle = np.asarray(view_angle_deg, dtype=np.float64)
+    minor = np.asarray(inner_minor_px, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        return np.asarray(seen & (angle <= max_view_angle_deg) & (minor >= min_minor_px))

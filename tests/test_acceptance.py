@@ -247,3 +247,17 @@ def test_every_metric_has_a_sense() -> None:
 
     scalar = set(METRIC_NAMES) - {"normal_image_x_px", "normal_image_y_px"}
     assert scalar == set(METRIC_SENSE)
+
+
+def test_fit_tightens_past_the_guards_when_they_miss_the_target() -> None:
+    rng = np.random.default_rng(1)
+    good = rng.uniform(0.3, 1.0, 300)
+    bad = rng.uniform(0.0, 0.5, 100)  # two in five of them above the guard
+    table = {"peak_score": np.r_[good, bad]}
+    correct = np.r_[np.ones(300, bool), np.zeros(100, bool)]
+    rule = fit_acceptance(table, correct, target_type1=0.02, guard_quantile=0.01)
+    guard = float(np.quantile(good, 0.01))
+    assert rule.fitted_on["feasible"] and rule.fitted_on["type1_bound"] <= 0.02
+    assert rule.thresholds["peak_score"].value > guard + 0.1
+    assert 0.45 <= rule.thresholds["peak_score"].value <= 0.55
+    assert evaluate_acceptance(rule, table, correct).n_accepted >= 0.7 * 300

@@ -14,11 +14,21 @@ from kvres_core.metrics import (
     METRIC_NAMES,
     detection_metrics,
     is_correct,
+    is_detectable,
     metrics_table,
+    ring_minor_radius_px,
     saturation_level,
 )
 from kvres_core.template import build_template
-from tests.fiducial_scenes import add_noise, hazcam, perturb_pose, plate_pose, render
+from tests.fiducial_scenes import (
+    HS_PX,
+    add_noise,
+    half_model,
+    hazcam,
+    perturb_pose,
+    plate_pose,
+    render,
+)
 
 CAMERA = hazcam()
 PLATE = mbcp()
@@ -136,3 +146,32 @@ def test_is_correct_tolerance_by_resolution() -> None:
         is_correct(detections, truth, resolution="quarter")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="detected_uv must have shape"):
         is_correct(np.zeros((2, 3)), truth, resolution="full")
+
+
+def test_ring_minor_radius_is_the_pinhole_size_shrunk_by_the_view_angle() -> None:
+    camera = hazcam(pitch_deg=0.0)  # looking along rover +x
+    centre = np.array([0.8, 0.0, 0.0])
+    facing = np.array([-1.0, 0.0, 0.0])
+    head_on = ring_minor_radius_px(camera, centre, facing, 0.0095)
+    assert head_on == pytest.approx(HS_PX * 0.0095 / 0.8, rel=1e-9)
+    angles = np.radians([30.0, 60.0, 75.0])
+    normals = np.stack([-np.cos(angles), np.zeros(3), np.sin(angles)], axis=1)
+    oblique = ring_minor_radius_px(camera, centre, normals, 0.0095)
+    assert oblique.shape == (3,)
+    # Perspective: the far side of a tilted ring is nearer the centre's image, by ~r/d tan.
+    assert np.all(oblique < head_on * np.cos(angles))
+    np.testing.assert_allclose(oblique, head_on * np.cos(angles), rtol=0.015)
+    half = ring_minor_radius_px(half_model(camera), centre, facing, 0.0095)
+    assert half == pytest.approx(head_on / 2, rel=1e-9)
+    with pytest.raises(ValueError, match="radius_m must be positive"):
+        ring_minor_radius_px(camera, centre, facing, 0.0)
+
+
+def test_is_detectable_needs_every_clause() -> None:
+    detectable = is_detectable(
+        visible=[True, False, True, True, True, True],
+        view_angle_deg=[40.0, 40.0, 75.0, 76.0, 40.0, np.nan],
+        inner_minor_px=[3.0, 3.0, 3.0, 3.0, 1.4, 3.0],
+    )
+    assert detectable.tolist() == [True, False, True, False, False, False]
+    assert is_detectable(visible=True, view_angle_deg=40.0, inner_minor_px=1.4, min_minor_px=1.0)
