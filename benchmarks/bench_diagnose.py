@@ -5,7 +5,9 @@ rovers show, simulates image measurements of MER-1 IDD placements (tests/diagnos
 true projection plus Gaussian noise), diagnoses them and scores the result as the tests do:
 the top finding (or its confounded group) names the cause, the estimate lies within 3 standard
 errors and 15 % of the truth, the onset within 5 % of the sol range, the gain is positive; a
-null trial must give no finding.
+null trial must give no finding. A pair trial must give both causes in order of strength (the
+shift each alone makes on the measured poses), each checked so against the finding of its rank
+("named": both among the findings, in any order).
 
     .venv/bin/python benchmarks/bench_diagnose.py --seeds 20 --poses 200
 """
@@ -26,7 +28,7 @@ from kvres_core.causes import Cause
 from kvres_core.dataset import ModelSet
 from kvres_core.diagnose import Finding, diagnose
 from kvres_core.sim import Effect
-from tests.diagnose_scenes import make_scene
+from tests.diagnose_scenes import effect_strength, make_scene
 
 NOMINAL_COMPLIANCE = {2: 6.13e-4, 3: 2.491e-3}
 
@@ -132,9 +134,17 @@ def main() -> None:
             if not result.findings:
                 continue
             if kind == "pair":
+                # as the test: the i-th strongest effect is the i-th finding, checked in full
                 found = [any(score(f, e)["named"] for f in result.findings) for e in effects]
-                row["hit"] += int(all(found))
+                order = sorted(effects, key=lambda e: -effect_strength(w, scene.measurements, e))
+                pair = [
+                    score(result.findings[i], e) if i < len(result.findings) else {}
+                    for i, e in enumerate(order)
+                ]
                 row["named"] += int(all(found))
+                for k in ("estimate", "onset", "gain"):
+                    row[k] += int(all(c.get(k, False) for c in pair))
+                row["hit"] += int(all(c and all(c.values()) for c in pair))
                 continue
             checks = score(result.findings[0], effects[0])
             row["named"] += int(checks["named"])
@@ -151,8 +161,6 @@ def main() -> None:
         cells = [row.get(k, 0) / t for k in ("named", "estimate", "onset", "gain", "hit")]
         if name == "null":
             cells = [float("nan")] * 4 + [row["hit"] / t]
-        elif name == "pair":  # both causes named among the findings
-            cells = [row["named"] / t] + [float("nan")] * 3 + [row["hit"] / t]
         print(f"{name:30s} {t:6d} " + " ".join(f"{c:6.2f}" for c in cells))
     print(f"null: 'hit' = share of trials with no finding; {elapsed:.0f} s in all")
 

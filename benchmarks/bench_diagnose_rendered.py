@@ -10,7 +10,10 @@ and the shipped acceptance rule, diagnoses the accepted detections
 (:func:`kvres_core.diagnose_results.diagnose_results`) and scores the result as the tests do:
 the top finding (or its confounded group) names the cause, the estimate lies within 3 standard
 errors and 15 % of the truth, the onset within 5 % of the sol range, the gain is positive; a
-null trial must give no finding (its failures are the false discoveries).
+null trial must give no finding (its failures are the false discoveries). A pair trial must
+give both causes, in order of strength (the shift each alone makes on the measured poses),
+each checked so against the finding of its rank; its row shows the worse of the two errors and
+the cumulative gain of the second finding.
 
 Trials run in worker processes (one trial per process, each renders and detects serially).
 One seed of the 15 scenarios (60 poses each, 2 workers) took 6 to 14 minutes on two cores
@@ -44,6 +47,7 @@ from kvres_core.diagnose_results import diagnose_results
 from kvres_core.findings import Finding
 from kvres_core.pipeline import process_dataset
 from kvres_core.sim import Effect, NuisanceRates, mer_rig, simulate
+from tests.diagnose_scenes import effect_strength
 
 #: (scenario name, cause, timing); "pair" draws two different single causes, "null" none
 SCENARIOS: tuple[tuple[str, str, str], ...] = (
@@ -214,8 +218,25 @@ def trial(
         return row
     span = (float(min(sols)), float(max(sols)))
     if kind == "pair":
-        row["hit"] = all(any(score(f, e, span)["named"] for f in d.findings) for e in effects)
-        row["gain_value"] = float(d.findings[0].gain)
+        # as the test: the i-th strongest effect (by the shift it alone makes on the measured
+        # poses) is named by the i-th finding, with its estimate, onset and gain
+        meas = outcome.measurements
+        assert meas is not None  # there are findings
+        order = sorted(effects, key=lambda e: -effect_strength(d.nominal, meas, e))
+        pair = [
+            score(d.findings[i], e, span) if i < len(d.findings) else {"named": False}
+            for i, e in enumerate(order)
+        ]
+        row["named"] = all(any(score(f, e, span)["named"] for f in d.findings) for e in effects)
+        for k in ("estimate", "onset", "gain"):
+            row[k] = all(c.get(k, False) for c in pair)
+        for k in ("z", "rel", "onset_err"):
+            finite = [c[k] for c in pair if math.isfinite(c.get(k, math.nan))]
+            row[k] = max(finite) if finite else math.nan
+        row["gain_value"] = float(d.findings[min(1, len(d.findings) - 1)].gain)
+        row["hit"] = all(c.get("named", False) for c in pair) and all(
+            row[k] for k in ("estimate", "onset", "gain")
+        )
         return row
     checks = score(d.findings[0], effects[0], span)
     row.update(checks)
@@ -301,7 +322,7 @@ def main() -> None:
             _cell(_median([r.get("gain_value", math.nan) for r in group]), "6.2f"),
             _cell(_median([float(r["accepted"]) for r in group]), "6.0f"),
         ]
-        named_text = "-" if name.startswith(("null", "pair")) else str(named)
+        named_text = "-" if name.startswith("null") else str(named)
         print(f"{name:30s} {len(group):6d} {hits:5d} {named_text:>5s} " + " ".join(cells))
     if nulls:
         false = sum(not r["hit"] for r in nulls)

@@ -425,6 +425,7 @@ def diagnose(
     min_train_poses: int = 8,
     spec_mm: float = 10.0,
     refine_iterations: int = 3,
+    systematic_px: float = 0.01,
 ) -> Diagnosis:
     """Find what the nominal model gets wrong, name the causes, extend it, measure the gain.
 
@@ -464,6 +465,22 @@ def diagnose(
         Positioning specification for the held-out share over spec.
     refine_iterations : int
         Gauss-Newton steps of the final joint fit on the full (non-linearised) prediction.
+    systematic_px : float
+        Root-mean-square size of the detector's systematic error (pixels, per image
+        coordinate) that the standard errors allow for, image measurements only (Notes).
+
+    Notes
+    -----
+    Standard errors. The statistical one is the larger of the Gaussian one and the pose-cluster
+    sandwich (:func:`~kvres_core.changepoint.robust_covariance`): detector noise grows with
+    range and foreshortening. Neither sees an error that depends on the view geometry the same
+    way at every pose (a bias of the detected centre at foreshortened views): the fit absorbs
+    the part of it that looks like a cause, and the estimate is off by that much whatever the
+    number of poses. The standard error adds in quadrature the largest such shift an error of
+    rms ``systematic_px`` per number can make, sigma_sys,j = systematic_px · sqrt(n · [(XᵀX)⁻¹]_jj)
+    (n numbers fitted; the worst alignment of the error with the cause's columns, by
+    Cauchy-Schwarz). The rendered detector's systematic error is about 0.01 px (a mean error
+    of 0.005-0.02 px by view angle, against 0.04 px rms of noise).
 
     Returns
     -------
@@ -517,6 +534,8 @@ def diagnose(
             False, reason, name, meas.kind, baseline, (), empty, world0, math.nan, train_mask
         )
 
+    if not systematic_px >= 0.0:
+        raise ValueError(f"systematic_px must be >= 0, got {systematic_px!r}")
     if min_poses is None:
         min_poses = max(3, round(0.08 * n_train))
     elif min_poses < 1:
@@ -556,10 +575,10 @@ def diagnose(
     # the larger of the Gaussian and the pose-cluster sandwich standard errors: detector
     # noise grows with range and foreshortening, correlated with some causes' leverage
     robust = robust_covariance(prob.design(terms, prob.train), r_train, final.xtx_inv)
-    se = np.fmax(
-        np.sqrt(np.maximum(np.diag(final.xtx_inv), 0.0) * sigma2),
-        np.sqrt(np.maximum(np.diag(robust), 0.0)),
-    )
+    diag_inv = np.maximum(np.diag(final.xtx_inv), 0.0)
+    se = np.fmax(np.sqrt(diag_inv * sigma2), np.sqrt(np.maximum(np.diag(robust), 0.0)))
+    if d == 4:  # the detector's systematic error (Notes)
+        se = np.hypot(se, systematic_px * np.sqrt(prob.n_obs() * diag_inv))
     drafts: list[Finding] = []
     for i, term in enumerate(terms):
         sl = slice(offsets[i], offsets[i + 1])

@@ -14,7 +14,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kvres_core.causes import Measurements, World, predict, world_from_models
+from kvres_core.causes import (
+    Cause,
+    Measurements,
+    World,
+    predict,
+    predict_changed,
+    world_from_models,
+)
 from kvres_core.sim import Effect, effect_value, mer_rig, parse_effect, true_world
 from kvres_core.sim.poses import sample_poses
 from kvres_core.sim.world import Rig
@@ -98,3 +105,11 @@ def make_scene(
         pose_id=tuple(f"p{i:04d}" for i in range(n_poses)),
     )
     return Scene(meas, nominal_world(), parsed)
+
+
+def effect_strength(world: World, meas: Measurements, effect: Effect) -> float:
+    """Sum of squares of the shift (px² or m²) that ``effect`` alone makes in what ``world``
+    predicts for ``meas``: the truth's order of strength of several hidden causes."""
+    value = np.array([effect_value(effect, s) for s in meas.sol])
+    shift = predict_changed(world, meas, [(Cause(effect.cause, effect.params), value)])
+    return float(np.nansum((shift - predict(world, meas)) ** 2))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import doctest
 import importlib
 from pathlib import Path
@@ -11,7 +12,7 @@ import pytest
 
 import kvres_core.diagnose as diagnose_module
 from kvres_core.arm import read_arm, write_arm
-from kvres_core.causes import Cause, Measurements
+from kvres_core.causes import Cause, Measurements, cause_jacobians
 from kvres_core.dataset import ModelSet
 from kvres_core.diagnose import Diagnosis, Finding, diagnose, split_train_test
 from kvres_core.sim import Effect, parse_effect
@@ -273,3 +274,26 @@ def test_a_cause_confounded_with_the_first_finding_is_still_found_after_it() -> 
     by_cause = {f.cause: f for f in result.findings}
     for effect in effects:
         _check_found(by_cause[_cause_of(effect)], effect)
+
+
+def test_standard_error_allows_for_a_systematic_detector_error() -> None:
+    # a detector error of rms 0.01 px per number, aligned with the cause's own columns (the
+    # worst case), on 0.03 px of noise: the estimate moves by many statistical standard
+    # errors, and by at most about one once the systematic error is allowed for
+    effect = parse_effect("joint_compliance:joint=3,compliance_rad_per_nm=0.0015")
+    scene = make_scene([effect], seed=71, n_poses=60, pose_seed=2, noise_px=0.03)
+    meas = scene.measurements
+    (jac,) = cause_jacobians(scene.nominal, meas, [Cause(effect.cause, effect.params)]).values()
+    column = jac[:, :, 0]
+    bias = 0.01 * np.sqrt(column.size) * column / np.linalg.norm(column)
+    uv = meas.observed() + bias
+    biased = dataclasses.replace(meas, uv_left=uv[:, :2], uv_right=uv[:, 2:])
+    scene = dataclasses.replace(scene, measurements=biased)
+    z = {}
+    for systematic in (0.0, 0.01):
+        (finding,) = run(scene, systematic_px=systematic).findings
+        assert finding.cause == Cause(effect.cause, effect.params)
+        z[systematic] = float(abs(finding.estimate[0] - effect.estimate[0]) / finding.stderr[0])
+    assert z[0.0] > 3.5 and z[0.01] < 1.5, z
+    with pytest.raises(ValueError, match="systematic_px"):
+        run(scene, systematic_px=-1.0)

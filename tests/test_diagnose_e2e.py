@@ -10,6 +10,9 @@ low-contrast plates), each with one hidden cause of real-rover size, and a null 
   the library (:func:`~kvres_core.pipeline.process_dataset` and
   :func:`~kvres_core.diagnose_results.diagnose_results`; marked slow: the file takes 4 to 10
   minutes on two shared cores, each mission about 1.5 to 2.5 of them);
+- two at once, diagnosed through the library (marked slow): a right-camera rotation of 0.31
+  degrees from sol 450 and a joint-3 offset of -3 mrad throughout; both are found, in the
+  order of their strength, each with its size (and the rotation with its onset);
 - no effect, run by ``kvres run``: no finding.
 
 The diagnosis sees only the measured image positions of the accepted detections; the truth is
@@ -37,12 +40,18 @@ from kvres_core.dataset import read_dataset
 from kvres_core.diagnose_results import diagnose_results, diagnosis_section
 from kvres_core.pipeline import process_dataset
 from kvres_core.sim import Effect, NuisanceRates, parse_effect, simulate
+from tests.diagnose_scenes import effect_strength
 
 N_POSES = 60
 EFFECT = "joint_offset:joint=3,offset_rad=0.0035,onset_sol=400"
 CAMERA_EFFECT = "camera_rotation:camera=right,rotation_rad=[0.001,0.005,0.002],onset_sol=300"
 #: the merb elbow's nominal compliance is 2.491e-3 rad/(N m): the true elbow is 60 % softer
 COMPLIANCE_EFFECT = "joint_compliance:joint=3,compliance_rad_per_nm=0.0014946"
+#: two at once: a right-camera rotation (0.31 degrees) from sol 450 and an elbow offset
+PAIR_EFFECTS = (
+    "camera_rotation:camera=right,rotation_rad=[0.002,-0.004,0.003],onset_sol=450",
+    "joint_offset:joint=3,offset_rad=-0.003",
+)
 #: a few nuisances for the acceptance rule to judge
 NUISANCES = dataclasses.replace(NuisanceRates.none(), shadow=0.05, low_contrast=0.05)
 
@@ -78,7 +87,13 @@ def _check_top_finding(section: dict[str, Any], effect: Effect, mission: Path) -
     """The issue's requirements on the top finding for ``effect``; returns the matching entry."""
     assert section["ok"], section["reason"]
     assert section["model_set"] == "atlo"
-    top = section["findings"][0]
+    return _check_finding(section, section["findings"][0], effect, mission)
+
+
+def _check_finding(
+    section: dict[str, Any], top: dict[str, Any], effect: Effect, mission: Path
+) -> dict[str, Any]:
+    """The requirements on the finding ``top`` (an entry of ``section``) for ``effect``."""
     group = [top, *top["confounded_with"]]
     params = dict(effect.params)
     match = [f for f in group if f["cause"] == effect.cause and f["params"] == params]
@@ -189,6 +204,29 @@ def test_hidden_elbow_compliance_is_found_through_the_library(
     extended = outcome.diagnosis.extended_arm(outcome.last_sol)
     softer = extended.joints[2].compliance_rad_per_nm / dataset.arm.joints[2].compliance_rad_per_nm
     assert softer == pytest.approx(1.6, abs=0.15 * 0.6), softer
+
+
+@pytest.mark.slow
+def test_two_hidden_causes_are_both_found_in_order_of_strength(
+    tmp_path_factory: pytest.TempPathFactory,
+) -> None:
+    effects = [parse_effect(e) for e in PAIR_EFFECTS]
+    mission = _mission(tmp_path_factory.mktemp("e2e_pair") / "m", 35, list(PAIR_EFFECTS))
+    dataset = read_dataset(mission)
+    results = process_dataset(dataset, model_set_name="atlo", max_workers=2)
+    outcome = diagnose_results(dataset, results, model_set="atlo", seed=0)
+    section = diagnosis_section(outcome)
+    assert section["ok"], section["reason"]
+    findings = section["findings"]
+    assert len(findings) >= 2, [f["cause"] for f in findings]
+    # strongest first by the truth: the shift each effect alone makes on the measured poses
+    meas = outcome.measurements
+    assert meas is not None
+    by_truth = sorted(effects, key=lambda e: -effect_strength(outcome.diagnosis.nominal, meas, e))
+    for rank, effect in enumerate(by_truth):
+        _check_finding(section, findings[rank], effect, mission)
+    gains = [f["gain"] for f in findings[:2]]
+    assert gains[1] > gains[0] > 0.0  # cumulative: the second adds to the first
 
 
 def test_null_mission_reports_no_finding(null_report: dict[str, Any]) -> None:
