@@ -1,7 +1,8 @@
 """Fit the shipped automatic-acceptance rule on a simulated challenge set; print type I / II.
 
-    .venv/bin/python benchmarks/fit_acceptance.py [--poses 150] [--seed 4100] [--work DIR]
+    .venv/bin/python benchmarks/fit_acceptance.py [--poses 250] [--seed 4100] [--work DIR]
                                                   [--out kvres_core/data/acceptance/mbcp-v1.json]
+                                                  [--reuse]
 
 The challenge set is two simulated missions (:func:`kvres_core.sim.simulate`), one at full and
 one at half resolution, with every nuisance on at :data:`CHALLENGE_RATES` (about 2.5 times the
@@ -9,15 +10,17 @@ simulator's defaults). Each pose runs through the pipeline (:func:`kvres_core.pi
 process_dataset`) with a rule that accepts every successful search, so that each detection
 keeps its metrics (ray gap included). Each detection (pose, fiducial, camera) is labelled from
 truth.json: correct when within 1 px (full) or 0.5 px (half) of the true image of the plate
-centre (:func:`kvres_core.metrics.is_correct`), and *detectable* when the truth says the plate
-is in the image, facing the camera, not occluded, and seen at most :data:`MAX_VIEW_ANGLE_DEG`
-from head-on.
+centre (:func:`kvres_core.metrics.is_correct`), and *detectable* by
+:func:`kvres_core.metrics.is_detectable` of the truth: the plate is in the image, facing the
+camera and not occluded, seen at most 75 deg from head-on, and its inner ring's image at least
+1.5 px in minor semi-axis. The table after the rule says how many rows each clause removes.
 
-The poses are split in two halves at random (seeded): the rule is fitted on one with
-:func:`kvres_core.acceptance.fit_acceptance` to a type I target of 2 %, and type I, type II and
-the detectable acceptance are printed for both halves, per resolution. The rule is written as
-``mbcp-v1.json`` with what it was fitted on. truth.json is read here and in tests only, never
-by the analysis.
+The rule is fitted on every pose of the fitting set (seeds ``--seed`` and ``--seed + 1``) with
+:func:`kvres_core.acceptance.fit_acceptance` to :data:`FIT_TARGET_TYPE1`, and judged on a
+held-out challenge set of the same size simulated from the next two seeds: type I, type II and
+the detectable acceptance are printed for both, the held-out set per resolution. The rule is
+written as ``mbcp-v1.json`` with what it was fitted on and its held-out rates. truth.json is
+read here and in tests only, never by the analysis.
 """
 
 from __future__ import annotations
@@ -40,8 +43,16 @@ from kvres_core.acceptance import (
     fit_acceptance,
     write_rule,
 )
+from kvres_core.camera import CAHV, CAHVOR, CAHVORE, CameraModel, half_resolution
 from kvres_core.dataset import read_dataset
-from kvres_core.metrics import METRIC_NAMES, is_correct
+from kvres_core.metrics import (
+    MAX_DETECTABLE_VIEW_ANGLE_DEG,
+    METRIC_NAMES,
+    MIN_DETECTABLE_MINOR_PX,
+    is_correct,
+    is_detectable,
+    ring_minor_radius_px,
+)
 from kvres_core.pipeline import PoseResult, process_dataset
 from kvres_core.sim import NuisanceRates, simulate
 
@@ -64,8 +75,15 @@ GUARD_QUANTILE = 0.002
 """Each threshold rejects at least this share of the correct training detections (a one-class
 guard); with nine metrics, about 2 % of the correct detections at most."""
 
-TARGET_TYPE1 = 0.02
-MAX_VIEW_ANGLE_DEG = 75.0
+GOAL_TYPE1 = 0.02
+"""Issue 4's goal: type I at most 2 %, at each resolution."""
+
+FIT_TARGET_TYPE1 = 0.01
+"""The type I the rule is fitted to (with 90 % confidence): half the goal, because the fit
+pools both resolutions and half-resolution images, whose detections are less precise against
+their 0.5 px tolerance, give about twice the false positives of full-resolution ones at the
+same thresholds; fitted to 2 % the pooled rule let 3-5 % through at half resolution, and at
+1 % it still lets 3.8 % through on the held-out set there (full resolution: none)."""
 ACCEPT_ALL = AcceptanceRule("accept-all", 1, 0.0, {})
 """Accepts every successful search: used to collect the metrics the rule is fitted on."""
 
@@ -95,22 +113,43 @@ def simulate_challenge(
     return [path for path, _, _ in jobs]
 
 
+def _true_camera(entry: dict[str, Any], resolution: str) -> CameraModel:
+    """A camera model of truth.json's worlds, at the image's resolution."""
+    kind = {"CAHV": CAHV, "CAHVOR": CAHVOR, "CAHVORE": CAHVORE}[entry["class"]]
+    vectors = {name: entry[name] for name in kind.vector_fields}
+    scalars = {name: entry[name] for name in ("mtype", "mparm") if name in entry}
+    model: CameraModel = kind(**vectors, **scalars, xdim=entry["xdim"], ydim=entry["ydim"])
+    return half_resolution(model) if resolution == "half" else model
+
+
 def label_detections(
-    results: Sequence[PoseResult], truth: dict[str, Any], *, max_view_angle_deg: float
+    results: Sequence[PoseResult],
+    truth: dict[str, Any],
+    *,
+    max_view_angle_deg: float = MAX_DETECTABLE_VIEW_ANGLE_DEG,
+    min_minor_px: float = MIN_DETECTABLE_MINOR_PX,
 ) -> dict[str, Any]:
     """One row per (pose, fiducial, camera): metric columns, ``correct``, ``detectable``.
+
+    ``detectable`` is :func:`kvres_core.metrics.is_detectable` of the truth: visible, the true
+    view angle, and the minor semi-axis of the true image of the innermost ring (true pose,
+    true camera model at the image's resolution).
 
     Returns
     -------
     dict
         ``metrics`` (name -> (N,) array, with ``ok``), ``correct`` (N,), ``detectable`` (N,),
-        ``pose_id`` (N,), ``resolution`` (N,), ``nuisances`` (N,) of comma-joined names.
+        ``visible`` (N,), ``true_view_angle_deg`` (N,), ``inner_minor_px`` (N,), ``error_px``
+        (N,) (distance of the detection from the truth, NaN for a failed one), ``pose_id``,
+        ``camera``, ``resolution`` (N,) and ``nuisances`` (N,) of comma-joined names.
     """
     by_pose = {p["pose_id"]: p for p in truth["poses"]}
     rows: dict[str, list[Any]] = {name: [] for name in ("ok", *METRIC_NAMES)}
-    correct, detectable, pose_ids, resolutions, nuisances = [], [], [], [], []
+    columns: dict[str, list[Any]] = {name: [] for name in _LABEL_COLUMNS}
     for result in results:
         pose = by_pose[result.pose_id]
+        world = truth["worlds"][pose["world"]]
+        rings = {f["name"]: min(r["radius_m"] for r in f["rings"]) for f in world["fiducials"]}
         for fiducial in result.fiducials:
             for camera in (fiducial.left, fiducial.right):
                 entry = next(
@@ -122,28 +161,57 @@ def label_detections(
                 for name in rows:
                     rows[name].append(values.get(name, 0.0 if name == "ok" else np.nan))
                 true_uv = entry["sample_line"]
-                hit = bool(
-                    camera.ok
-                    and true_uv is not None
-                    and is_correct(camera.detected_uv, true_uv, resolution=result.resolution)  # type: ignore[arg-type]
+                found = bool(camera.ok and true_uv is not None)
+                model = _true_camera(world[camera.camera], result.resolution)
+                minor = ring_minor_radius_px(
+                    model, entry["xyz_m"], entry["normal"], rings[fiducial.fiducial]
                 )
-                correct.append(hit)
-                detectable.append(
-                    bool(entry["visible"])
-                    and entry["view_angle_deg"] is not None
-                    and entry["view_angle_deg"] <= max_view_angle_deg
+                angle = entry["view_angle_deg"]
+                columns["correct"].append(
+                    found
+                    and bool(
+                        is_correct(camera.detected_uv, true_uv, resolution=result.resolution)  # type: ignore[arg-type]
+                    )
                 )
-                pose_ids.append(result.pose_id)
-                resolutions.append(result.resolution)
-                nuisances.append(",".join(pose["nuisances"]))
-    return {
-        "metrics": {name: np.array(v, dtype=np.float64) for name, v in rows.items()},
-        "correct": np.array(correct, dtype=bool),
-        "detectable": np.array(detectable, dtype=bool),
-        "pose_id": np.array(pose_ids),
-        "resolution": np.array(resolutions),
-        "nuisances": np.array(nuisances),
+                columns["visible"].append(bool(entry["visible"]))
+                columns["true_view_angle_deg"].append(np.nan if angle is None else float(angle))
+                columns["inner_minor_px"].append(float(minor))
+                columns["error_px"].append(
+                    float(np.linalg.norm(camera.detected_uv - np.asarray(true_uv)))
+                    if found
+                    else np.nan
+                )
+                columns["pose_id"].append(result.pose_id)
+                columns["camera"].append(camera.camera)
+                columns["resolution"].append(result.resolution)
+                columns["nuisances"].append(",".join(pose["nuisances"]))
+    out: dict[str, Any] = {
+        "metrics": {name: np.array(v, dtype=np.float64) for name, v in rows.items()}
     }
+    out.update({name: np.array(v) for name, v in columns.items()})
+    out["correct"] = out["correct"].astype(bool)
+    out["visible"] = out["visible"].astype(bool)
+    out["detectable"] = is_detectable(
+        visible=out["visible"],
+        view_angle_deg=out["true_view_angle_deg"],
+        inner_minor_px=out["inner_minor_px"],
+        max_view_angle_deg=max_view_angle_deg,
+        min_minor_px=min_minor_px,
+    )
+    return out
+
+
+_LABEL_COLUMNS = (
+    "correct",
+    "visible",
+    "true_view_angle_deg",
+    "inner_minor_px",
+    "error_px",
+    "pose_id",
+    "camera",
+    "resolution",
+    "nuisances",
+)
 
 
 def collect(paths: Sequence[Path], *, max_workers: int | None = None) -> dict[str, Any]:
@@ -157,7 +225,7 @@ def collect(paths: Sequence[Path], *, max_workers: int | None = None) -> dict[st
             dataset, model_set_name="atlo", rule=ACCEPT_ALL, max_workers=max_workers
         )
         truth = json.loads(dataset.truth_path.read_text(encoding="utf-8"))
-        labelled = label_detections(results, truth, max_view_angle_deg=MAX_VIEW_ANGLE_DEG)
+        labelled = label_detections(results, truth)
         labelled["pose_id"] = np.array([f"{path.name}/{p}" for p in labelled["pose_id"]])
         parts.append(labelled)
     out: dict[str, Any] = {
@@ -166,7 +234,7 @@ def collect(paths: Sequence[Path], *, max_workers: int | None = None) -> dict[st
             for name in parts[0]["metrics"]
         }
     }
-    for key in ("correct", "detectable", "pose_id", "resolution", "nuisances"):
+    for key in (*_LABEL_COLUMNS, "detectable"):
         out[key] = np.concatenate([p[key] for p in parts])
     return out
 
@@ -196,18 +264,34 @@ def rates_table(rule: AcceptanceRule, parts: dict[str, dict[str, Any]]) -> list[
     return lines
 
 
-def split_poses(pose_ids: np.ndarray, seed: int) -> np.ndarray:
-    """A boolean mask of the held-out half, drawn by pose (both cameras together)."""
-    unique = np.unique(pose_ids)
-    rng = np.random.default_rng(seed)
-    held = set(rng.permutation(unique)[: unique.size // 2].tolist())
-    return np.array([p in held for p in pose_ids], dtype=bool)
+def clauses_table(data: dict[str, Any]) -> list[str]:
+    """Printed lines: how many rows each clause of detectability removes, per resolution."""
+    lines = [
+        f"{'resolution':<10} {'rows':>5} {'not visible':>11} {'> 75 deg':>8} {'ring < 1.5 px':>13}"
+    ]
+    for resolution in ("full", "half"):
+        at = data["resolution"] == resolution
+        visible = data["visible"] & at
+        angle_ok = visible & (data["true_view_angle_deg"] <= MAX_DETECTABLE_VIEW_ANGLE_DEG)
+        small = angle_ok & ~data["detectable"]
+        lines.append(
+            f"{resolution:<10} {int(np.sum(at)):>5} {int(np.sum(at & ~visible)):>11} "
+            f"{int(np.sum(visible & ~angle_ok)):>8} {int(np.sum(small)):>13}"
+        )
+    return lines
+
+
+def _challenge_paths(work: Path, seed: int, n_poses: int, reuse: bool) -> list[Path]:
+    paths = [work / f"full-{seed}", work / f"half-{seed + 1}"]
+    if reuse and all((p / "truth.json").is_file() for p in paths):
+        return paths
+    return simulate_challenge(work, seed=seed, n_poses=n_poses)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--poses", type=int, default=250, help="poses per resolution")
-    parser.add_argument("--seed", type=int, default=4100)
+    parser.add_argument("--poses", type=int, default=250, help="poses per resolution and set")
+    parser.add_argument("--seed", type=int, default=4100, help="fitting set; held-out is +2")
     parser.add_argument("--work", type=Path, default=Path("build/fit_acceptance"))
     parser.add_argument(
         "--out",
@@ -222,19 +306,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     start = time.perf_counter()
-    paths = [args.work / f"full-{args.seed}", args.work / f"half-{args.seed + 1}"]
-    if not (args.reuse and all((p / "truth.json").is_file() for p in paths)):
-        paths = simulate_challenge(args.work, seed=args.seed, n_poses=args.poses)
+    fit_paths = _challenge_paths(args.work, args.seed, args.poses, args.reuse)
+    held_paths = _challenge_paths(args.work, args.seed + 2, args.poses, args.reuse)
     simulated = time.perf_counter()
-    data = collect(paths)
+    train, test = collect(fit_paths), collect(held_paths)
     detected = time.perf_counter()
 
-    held_out = split_poses(data["pose_id"], args.seed)
-    train, test = subset(data, ~held_out), subset(data, held_out)
     rule = fit_acceptance(
         train["metrics"],
         train["correct"],
-        target_type1=TARGET_TYPE1,
+        target_type1=FIT_TARGET_TYPE1,
         metric_names=FIT_METRICS,
         guard_quantile=GUARD_QUANTILE,
         name="mbcp-v1",
@@ -243,39 +324,52 @@ def main(argv: Sequence[str] | None = None) -> int:
             "description": (
                 "simulated MER missions (kvres_core.sim), every nuisance on, full and half "
                 "resolution; detections labelled correct within 1 px (full) / 0.5 px (half) "
-                "of the true centre; fitted on a random half of the poses"
+                "of the true centre; held out: a second pair of missions of other seeds"
             ),
-            "datasets": [p.name for p in paths],
+            "datasets": [p.name for p in fit_paths],
             "seeds": [args.seed, args.seed + 1],
+            "held_out_seeds": [args.seed + 2, args.seed + 3],
             "poses_per_resolution": args.poses,
             "nuisance_rates": {k: getattr(CHALLENGE_RATES, k) for k in vars(CHALLENGE_RATES)},
             "effects": {k: list(v) for k, v in CHALLENGE_EFFECTS.items()},
             "guard_quantile": GUARD_QUANTILE,
-            "max_view_angle_deg_detectable": MAX_VIEW_ANGLE_DEG,
+            "detectable": {
+                "max_view_angle_deg": MAX_DETECTABLE_VIEW_ANGLE_DEG,
+                "min_inner_minor_px": MIN_DETECTABLE_MINOR_PX,
+            },
         },
     )
-    held = evaluate_acceptance(
-        rule, test["metrics"], test["correct"], detectable=test["detectable"]
-    )
+    parts = {"train": train, "held-out": test}
+    for resolution in ("full", "half"):
+        parts[f"held-out {resolution}"] = subset(test, test["resolution"] == resolution)
+    held = {
+        name.removeprefix("held-out").strip() or "all": evaluate_acceptance(
+            rule, data["metrics"], data["correct"], detectable=data["detectable"]
+        ).as_dict()
+        for name, data in parts.items()
+        if name != "train"
+    }
     rule = AcceptanceRule(
         rule.name,
         rule.version,
         rule.target_type1,
         rule.thresholds,
-        {**rule.fitted_on, "held_out": held.as_dict()},
+        {**rule.fitted_on, "held_out": held["all"], "held_out_by_resolution": held},
     )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     write_rule(rule, args.out)
 
-    parts = {"train": train, "held-out": test}
-    for resolution in ("full", "half"):
-        parts[f"held-out {resolution}"] = subset(test, test["resolution"] == resolution)
     out = sys.stdout
-    out.write(f"rule {rule.name} v{rule.version}, target type I {100 * TARGET_TYPE1:.0f}%:\n")
+    out.write(
+        f"rule {rule.name} v{rule.version}, fitted to type I {100 * FIT_TARGET_TYPE1:.0f}% "
+        f"(90% confidence) for a goal of {100 * GOAL_TYPE1:.0f}% per resolution:\n"
+    )
     for metric, threshold in rule.thresholds.items():
         side = "<=" if threshold.sense == "max" else ">="
         out.write(f"  {metric} {side} {threshold.value:.6g}\n")
     out.write("\n".join(rates_table(rule, parts)) + "\n")
+    out.write("rows each clause of detectability removes (held-out):\n")
+    out.write("\n".join(clauses_table(test)) + "\n")
     out.write(
         f"simulation {simulated - start:.0f} s, detection {detected - simulated:.0f} s; "
         f"wrote {args.out}\n"

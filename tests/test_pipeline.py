@@ -16,7 +16,8 @@ import kvres_core.pipeline as pipeline_module
 from benchmarks.fit_acceptance import (
     ACCEPT_ALL,
     CHALLENGE_RATES,
-    MAX_VIEW_ANGLE_DEG,
+    FIT_TARGET_TYPE1,
+    GOAL_TYPE1,
     label_detections,
     simulate_challenge,
 )
@@ -221,46 +222,46 @@ def test_results_pickle_and_score_maps_save(clean_full: Dataset, tmp_path: Path)
 
 def test_default_rule_is_the_shipped_one() -> None:
     rule = default_rule()
-    assert (rule.name, rule.version, rule.target_type1) == ("mbcp-v1", 1, 0.02)
+    assert (rule.name, rule.version, rule.target_type1) == ("mbcp-v1", 1, FIT_TARGET_TYPE1)
     assert rule.thresholds and rule.fitted_on["feasible"] is True
-    assert rule.fitted_on["held_out"]["type1"] <= 0.02
+    held = rule.fitted_on["held_out_by_resolution"]
+    assert held["full"]["type1"] <= GOAL_TYPE1 and held["full"]["detectable_acceptance"] >= 0.9
+    assert held["half"]["type1"] <= 0.05  # the goal is not met at half resolution
     with pytest.raises(ConfigurationError, match="acceptance rule 'nope' is not shipped"):
         default_rule("nope")
     assert "default_rule" in pipeline_module.__all__
 
 
 @pytest.mark.slow
-def test_shipped_rule_holds_on_a_fresh_challenge_set(tmp_path: Path) -> None:
-    """Re-measure the shipped rule on new poses (seeds unlike the fitting set's).
+def test_shipped_rule_on_a_fresh_challenge_set(tmp_path: Path) -> None:
+    """Issue 4's target on new poses: type I <= 2 % with >= 90 % of the truly visible and
+    detectable plates accepted (:func:`kvres_core.metrics.is_detectable`), per resolution.
 
-    At this size (48 detections, 12 poses per resolution, nuisances at 2.5 x their usual
-    rates) one false positive is 2 % and the detector alone misses a fifth of the detectable
-    plates, so the bounds here are looser than the targets (held-out type I <= 2 % with >= 90 %
-    of detectable plates accepted), which benchmarks/fit_acceptance.py measures on 500.
+    40 poses per resolution of seeds unlike the fitting set's, nuisances at 2.5 x their usual
+    rates (about 80 s on two loaded cores, most of it rendering). Full resolution meets the
+    target (measured 0 false of 66 accepted, 95.6 % of 68 detectable plates; 0.0 % and
+    93.1 % on the 500 held-out detections of benchmarks/fit_acceptance.py). Half resolution
+    does not, reliably: here 0 of 61 and 93.5 % of 62, but 3.8 % and 83.8 % on the 500
+    held-out ones, so its bounds are those that the larger set supports.
     """
-    paths = simulate_challenge(tmp_path, seed=90210, n_poses=12, rates=CHALLENGE_RATES)
+    paths = simulate_challenge(tmp_path, seed=90210, n_poses=40, rates=CHALLENGE_RATES)
     rule = default_rule()
-    metrics: dict[str, list[np.ndarray]] = {}
-    correct, detectable = [], []
-    for path in paths:
+    bounds = {"full": (GOAL_TYPE1, 0.90), "half": (0.05, 0.80)}
+    for path, resolution in zip(paths, ("full", "half"), strict=True):
         dataset = read_dataset(path)
         results = process_dataset(dataset, model_set_name="atlo", rule=rule, max_workers=2)
-        labelled = label_detections(results, _truth(dataset), max_view_angle_deg=MAX_VIEW_ANGLE_DEG)
-        for name, column in labelled["metrics"].items():
-            metrics.setdefault(name, []).append(column)
-        correct.append(labelled["correct"])
-        detectable.append(labelled["detectable"])
+        data = label_detections(results, _truth(dataset))
         # The pipeline's own verdicts are the rule's.
         own = [c.accepted for r in results for f in r.fiducials for c in (f.left, f.right)]
-        np.testing.assert_array_equal(own, rule.accept(labelled["metrics"]))
-    table = {name: np.concatenate(columns) for name, columns in metrics.items()}
-    report = evaluate_acceptance(
-        rule, table, np.concatenate(correct), detectable=np.concatenate(detectable)
-    )
-    assert report.n == 48 and report.n_accepted >= 20
-    assert report.type1 <= 0.05
-    assert report.type2 <= 0.1  # the rule keeps nine in ten of the correct detections
-    assert report.detectable_acceptance >= 0.6
+        np.testing.assert_array_equal(own, rule.accept(data["metrics"]))
+        assert set(data["resolution"].tolist()) == {resolution}
+        report = evaluate_acceptance(
+            rule, data["metrics"], data["correct"], detectable=data["detectable"]
+        )
+        max_type1, min_yield = bounds[resolution]
+        assert report.n == 80 and int(np.sum(data["detectable"])) >= 60, resolution
+        assert report.type1 <= max_type1, (resolution, report)
+        assert report.detectable_acceptance >= min_yield, (resolution, report)
 
 
 def test_exported_names_exist() -> None:

@@ -19,8 +19,9 @@ def test_acceptance_margin_is_the_worst_relative_threshold_distance() -> None:
     rule = shipped_rule()
     assert rule is not None
     limit = rule.thresholds["peak_score"].value
-    passing = {
-        name: t.value * (1.5 if t.sense == "min" else 0.5) for name, t in rule.thresholds.items()
+    passing = {  # half a threshold's size on its good side (a threshold may be negative)
+        name: t.value + (0.5 if t.sense == "min" else -0.5) * abs(t.value)
+        for name, t in rule.thresholds.items()
     }
     assert abs(acceptance_margin(passing, rule) - 0.5) < 1e-12
     assert abs(acceptance_margin({**passing, "peak_score": 0.9 * limit}, rule) + 0.1) < 1e-12
