@@ -42,7 +42,8 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from kvres_core.detect import DEFAULT_WINDOW_PX
+from kvres_core.detect import resolve_window
+from kvres_core.score_maps import check_image
 from kvres_core.template import Resolution, Template
 
 __all__ = [
@@ -158,26 +159,6 @@ def _result(
         aspect_ratio=template.aspect_ratio,
         view_angle_deg=math.degrees(template.view_angle_rad),
     )
-
-
-def _check_window(template: Template, window_px: int | None) -> int:
-    if window_px is None:
-        window_px = DEFAULT_WINDOW_PX[template.resolution]
-    if (
-        isinstance(window_px, bool)
-        or not isinstance(window_px, int)
-        or window_px < 3
-        or window_px % 2 == 0
-    ):
-        raise ValueError(f"window_px must be an odd integer >= 3, got {window_px!r}")
-    return window_px
-
-
-def _check_image(image: npt.ArrayLike) -> npt.NDArray[np.generic]:
-    img = np.asarray(image)
-    if img.ndim != 2:
-        raise ValueError(f"image must have shape (H, W), got {img.shape}")
-    return img
 
 
 def _window(
@@ -299,8 +280,8 @@ def detect_ncc(
     peak is refined along each axis by the parabola through it and its two neighbours, and the
     estimate is the predicted centre plus the refined shift.
     """
-    img = _check_image(image)
-    window_px = _check_window(template, window_px)
+    img = check_image(image)
+    window_px = resolve_window(window_px, template.resolution)
     if not template.ok:
         return _result("ncc", template, ok=False, reason=template.reason)
     half = window_px // 2
@@ -411,8 +392,8 @@ def detect_ellipse(
     For each ring the matching ellipse with the longest contour is kept; the estimate is the
     mean of the kept centres.
     """
-    img = _check_image(image)
-    window_px = _check_window(template, window_px)
+    img = check_image(image)
+    window_px = resolve_window(window_px, template.resolution)
     if not 0.0 < edge_quantile < 1.0:
         raise ValueError(f"edge_quantile must be in (0, 1), got {edge_quantile!r}")
     if not template.ok:
