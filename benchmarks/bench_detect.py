@@ -1,6 +1,6 @@
 """Fiducial detectors side by side on a simulated challenge set: this detector, NCC, ellipses.
 
-    python benchmarks/bench_detect.py [--pairs 200] [--seed 4] [--data DIR] [--repeat 3]
+    python benchmarks/bench_detect.py [--pairs 200] [--seed 4] [--data DIR] [--repeat 3] [--stages]
 
 A simulated mission (``kvres_core.sim``, every nuisance at raised rates, half resolution before
 sol 160 and full after, the right camera shifted after landing) is rendered into ``--data`` (a
@@ -24,6 +24,14 @@ pixels of that resolution, over the visible plates the method returned a point f
 interleaved on the same image (then per resolution); **x NCC** = median over images of the
 method's time over NCC's on the same image. Times are single calls in one process; a dataset
 is detected in parallel over poses.
+
+``--stages`` also prints where the directed-edge detector's time goes, per resolution (median
+over images of the best of ``--repeat`` runs of each stage): the score points and their
+bilinear weights (:func:`kvres_core.score_maps.search_points`), the integer map
+(:func:`~kvres_core.score_maps.coarse_map`, one ``cv2.matchTemplate``), the 0.1 px map
+(:func:`~kvres_core.score_maps.fine_map`), and the rest of the call (contrast, peak, paraboloid,
+runner-up, result) as the whole call less those; the template build, outside every method's
+timing, for reference.
 """
 
 from __future__ import annotations
@@ -46,6 +54,7 @@ from kvres_core.baselines import detect_ellipse, detect_ncc
 from kvres_core.dataset import Dataset, read_dataset, read_image
 from kvres_core.detect import DEFAULT_WINDOW_PX, detect_fiducial
 from kvres_core.metrics import detection_metrics, is_correct
+from kvres_core.score_maps import coarse_map, fine_cells, fine_map, search_points
 from kvres_core.sim import NuisanceRates, simulate
 from kvres_core.stereo import triangulate
 from kvres_core.template import build_template
@@ -115,6 +124,43 @@ def predicted_tool_poses(
     return out
 
 
+STAGES = ("template build", "score points", "integer map", "0.1 px map", "rest of the call")
+
+
+def stage_seconds(
+    image: np.ndarray, template: Any, window: int, repeat: int, build: Callable[[], Any]
+) -> dict[str, float]:
+    """Best of ``repeat`` runs of each stage of ``detect_fiducial`` (default options)."""
+    img = np.asarray(image)
+    half = window // 2
+    steps = 0.1 * np.arange(-10, 11)
+    n_cells = fine_cells(steps.size, 10)
+
+    def points() -> Any:
+        return search_points(template, steps_per_px=10, n_cells=n_cells)
+
+    pts = points()
+    coarse = coarse_map(img, pts, half)
+    j, i = divmod(int(coarse.raw.argmax()), window)
+    shift = (float(i - half), float(j - half))
+    stages: dict[str, Callable[[], Any]] = {
+        "template build": build,
+        "score points": points,
+        "integer map": lambda: coarse_map(img, pts, half),
+        "0.1 px map": lambda: fine_map(img, pts, coarse, half, shift, steps),
+        "whole call": lambda: detect_fiducial(img, template, window_px=window),
+    }
+    best = dict.fromkeys(stages, math.inf)
+    for _ in range(repeat):
+        for name, stage in stages.items():
+            t0 = time.perf_counter()
+            stage()
+            best[name] = min(best[name], time.perf_counter() - t0)
+    parts = best["score points"] + best["integer map"] + best["0.1 px map"]
+    best["rest of the call"] = best.pop("whole call") - parts
+    return best
+
+
 def run(args: argparse.Namespace) -> dict[str, list[Record]]:
     data = Path(args.data) if args.data else Path(tempfile.mkdtemp(prefix="kvres-bench-"))
     dataset = challenge_set(data, pairs=args.pairs, seed=args.seed)
@@ -127,6 +173,7 @@ def run(args: argparse.Namespace) -> dict[str, list[Record]]:
         dataset, rng, translation_m=args.error_mm / 1000.0, rotation_rad=args.error_mrad / 1000.0
     )
     records: dict[str, list[Record]] = {name: [] for name in METHODS}
+    stages: dict[str, list[dict[str, float]]] = {"full": [], "half": []}
     names = list(METHODS)
     for k, (pose, T) in enumerate(zip(dataset.poses, predictions, strict=True)):
         cameras = model_set.for_resolution(pose.resolution)
@@ -152,6 +199,18 @@ def run(args: argparse.Namespace) -> dict[str, list[Record]]:
                     t0 = time.perf_counter()
                     results[name] = METHODS[name](image, template, window_px=window)
                     best[name] = min(best[name], time.perf_counter() - t0)
+            if args.stages and template.ok and results[names[0]].ok:
+                stages[pose.resolution].append(
+                    stage_seconds(
+                        image,
+                        template,
+                        window,
+                        args.repeat,
+                        lambda T=T, camera=camera, res=pose.resolution: build_template(
+                            fiducial, T, camera, resolution=res
+                        ),
+                    )
+                )
             for name in names:
                 detection = results[name]
                 if name == names[0]:
@@ -182,6 +241,21 @@ def run(args: argparse.Namespace) -> dict[str, list[Record]]:
             records[name].extend(pair[name])
         if (k + 1) % 25 == 0:
             print(f"  {k + 1}/{len(dataset.poses)} pairs")
+    if args.stages:
+        print(
+            "\ndirected edge, where the time goes (ms per image, median; template build is not "
+            "part of any method's time)"
+        )
+        print(f"| {'stage':18s} | full  | half  |")
+        print("|--------------------|-------|-------|")
+        for stage in STAGES:
+            cells = [
+                f"{1000 * float(np.median([row[stage] for row in stages[res]])):5.3f}"
+                if stages[res]
+                else "  -  "
+                for res in ("full", "half")
+            ]
+            print(f"| {stage:18s} | {cells[0]} | {cells[1]} |")
     return records
 
 
@@ -269,6 +343,9 @@ def main() -> None:
     parser.add_argument("--error-mm", type=float, default=4.0, help="prediction error, 1 sigma")
     parser.add_argument("--error-mrad", type=float, default=5.0, help="prediction error, 1 sigma")
     parser.add_argument("--target-type1", type=float, default=0.02)
+    parser.add_argument(
+        "--stages", action="store_true", help="also time the directed edge's stages"
+    )
     args = parser.parse_args()
     t0 = time.perf_counter()
     records = run(args)
