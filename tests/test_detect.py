@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import kvres_core.detect as detect_module
+import kvres_core.score_maps as score_maps_module
 from kvres_core.detect import (
     detect_fiducial,
     detect_fiducials,
@@ -52,8 +53,9 @@ def error_px(detection, camera, T) -> float:
 
 
 def test_exported_names_exist() -> None:
-    for name in detect_module.__all__:
-        assert hasattr(detect_module, name)
+    for module in (detect_module, score_maps_module):
+        for name in module.__all__:
+            assert hasattr(module, name), (module.__name__, name)
 
 
 def test_sample_image_is_bilinear_with_pixel_centres_at_integers() -> None:
