@@ -10,9 +10,9 @@ low-contrast plates), each with one hidden cause of real-rover size, and a null 
   the library (:func:`~kvres_core.pipeline.process_dataset` and
   :func:`~kvres_core.diagnose_results.diagnose_results`; marked slow: the file takes 4 to 10
   minutes on two shared cores, each mission about 1.5 to 2.5 of them);
-- two at once, diagnosed through the library (marked slow): a right-camera rotation of 0.31
-  degrees from sol 450 and a joint-3 offset of -3 mrad throughout; both are found, in the
-  order of their strength, each with its size (and the rotation with its onset);
+- two at once, diagnosed through the library (marked slow: about a minute): a right-camera
+  rotation of 0.31 degrees from sol 450 and a joint-3 offset of -3 mrad throughout; both are
+  found, in the order of their strength, each with its size (and the rotation with its onset);
 - no effect, run by ``kvres run``: no finding.
 
 The diagnosis sees only the measured image positions of the accepted detections; the truth is
