@@ -7,6 +7,17 @@ The detected point is the predicted centre plus the shift: the image of the plat
 which needs no foreshortening correction. Both score maps are kept for display (KVRes Fig. 3
 c, d), with the peak's sharpness and its best separated runner-up for the acceptance rule.
 
+Two guards against what the challenge sets showed (a glint on the plate, dust dimming its
+rings): the searched pixels are clipped at the 98th percentile of the searched patch before
+scoring, so that a glint adds no more than the plate's brightest ring; and the peak is chosen,
+among the five highest local maxima of the integer map, as the one whose every ring supports it
+best (the smallest over rings of the median step across the ring), so that a few strong edges
+do not outvote a whole dimmed plate. On the half-resolution challenge sets of
+``benchmarks/fit_acceptance.py`` the two raise the share of detectable plates found within
+0.5 px from 88.1 % to 93.8 % (seed 4103) and from 94.6 % to 96.9 % (seed 4101); either alone
+gives about half of that. The maps are KVRes eq. 3 of the clipped pixels; ``clip_quantile=None,
+n_candidates=1`` gives the plain search.
+
 Scores are reported raw and normalised: divided by the number of template points and by a
 robust contrast of the searched patch (95th minus 5th percentile), so that one threshold
 works across exposures and bit depths. A perfect step edge of the patch's full contrast scores
@@ -30,18 +41,24 @@ import numpy as np
 import numpy.typing as npt
 
 from kvres_core.score_maps import (
+    CoarseMap,
+    SearchPoints,
     check_image,
     coarse_map,
     edge_points,
     fine_cells,
     fine_map,
+    patch_quantiles,
     sample_image,
     score_shifts,
     search_points,
+    steps_at,
 )
 from kvres_core.template import Resolution, Template
 
 __all__ = [
+    "DEFAULT_CANDIDATES",
+    "DEFAULT_CLIP_QUANTILE",
     "DEFAULT_WINDOW_PX",
     "Detection",
     "detect_fiducial",
@@ -59,6 +76,19 @@ DEFAULT_WINDOW_PX: dict[str, int] = {"full": 41, "half": 21}
 """Default search window (odd width, pixels) per resolution: +-20 px at full resolution covers
 the ~1-2 cm prediction errors of an arm and camera model at hazcam range (~0.7 m, 2.2 mrad/px);
 half resolution halves it."""
+
+
+DEFAULT_CLIP_QUANTILE = 0.98
+"""The searched pixels are clipped at this quantile of the searched patch before scoring: a
+specular glint, a small spot brighter than anything else around the plate, then adds no more
+to the score than the plate's own brightest ring, while a plate's pattern (its bright rings
+cover far more than 2 % of the patch) is untouched."""
+
+DEFAULT_CANDIDATES = 5
+"""The peak is chosen among this many of the integer map's highest local maxima: the one whose
+every ring supports it best (the smallest over rings of the median step across the ring), so
+that a few strong edges (a glint's, the plate's rim against its post) do not outvote a whole
+plate whose rings dust has dimmed."""
 
 
 def resolve_window(window_px: int | None, resolution: Resolution) -> int:
@@ -211,27 +241,49 @@ def _paraboloid_peak(
 
 
 def _robust_contrast(patch: npt.NDArray[np.generic]) -> float:
-    """95th minus 5th percentile (numpy's linear interpolation), from the order statistics.
-
-    For 8-bit images, and 16-bit ones of at least 4096 pixels, the order statistics come from
-    a histogram (exact for integers, and cheaper than a partial sort there); otherwise from one
-    partial sort.
-    """
-    values = patch.ravel()
-    last = values.size - 1
-    ranks = (0.05 * last, 0.95 * last)
-    below = [math.floor(r) for r in ranks]
-    kth = [below[0], min(below[0] + 1, last), below[1], min(below[1] + 1, last)]
-    if values.dtype == np.uint8 or (values.dtype == np.uint16 and values.size >= 4096):
-        # the k-th smallest value is the first whose cumulative count exceeds k
-        cumulative = np.bincount(values).cumsum()
-        order = cumulative.searchsorted(kth, side="right").tolist()
-    else:
-        part = np.partition(values, sorted(set(kth)))
-        order = [float(part[k]) for k in kth]
-    low = order[0] + (order[1] - order[0]) * (ranks[0] - below[0])
-    high = order[2] + (order[3] - order[2]) * (ranks[1] - below[1])
+    """95th minus 5th percentile (numpy's linear interpolation), from the order statistics."""
+    low, high = patch_quantiles(patch, (0.05, 0.95))
     return float(high - low)
+
+
+def _local_maxima(raw: npt.NDArray[np.float32], valid: bool) -> npt.NDArray[np.uint8]:
+    """Mask (255) of the 3 x 3 local maxima of the raw integer map inside its border. With
+    ``valid`` False, the map holds -inf at impossible shifts, which are never maxima."""
+    inner = raw[1:-1, 1:-1]
+    # Only inner points are tested and their neighbourhoods lie in the map: any border will do.
+    dilated = cv2.dilate(raw, _DILATE_3X3)
+    mask = cv2.compare(inner, dilated[1:-1, 1:-1], cv2.CMP_EQ)
+    if not valid:
+        mask[np.isneginf(inner)] = 0
+    return np.asarray(mask, dtype=np.uint8)
+
+
+def _choose_peak(
+    raw: npt.NDArray[np.float32],
+    maxima: npt.NDArray[np.uint8],
+    coarse: CoarseMap,
+    points: SearchPoints,
+    template: Template,
+    n_candidates: int,
+) -> tuple[int, int]:
+    """Among the ``n_candidates`` highest local maxima of the integer map (positive ones), the
+    one every ring supports best, as (row, column) indices: the largest smallest-over-rings
+    median of the ring's steps (:func:`kvres_core.score_maps.steps_at`)."""
+    inner = raw[1:-1, 1:-1]
+    where = np.flatnonzero(maxima.ravel())
+    values = inner.ravel()[where]
+    keep = values > 0.0
+    where, values = where[keep], values[keep]
+    if where.size > n_candidates:
+        top = np.argpartition(-values, n_candidates - 1)[:n_candidates]
+        where = where[top]
+    rows, cols = np.divmod(where, inner.shape[1])
+    shifts = np.stack([rows + 1, cols + 1], axis=1)
+    rings = [np.flatnonzero(template.ring_index == r) for r in np.unique(template.ring_index)]
+    steps = steps_at(coarse, points, shifts)
+    support = np.stack([np.median(steps[:, ring], axis=1) for ring in rings]).min(axis=0)
+    best = int(np.argmax(support))
+    return int(shifts[best, 0]), int(shifts[best, 1])
 
 
 def _failed(template: Template, reason: str, edge_offset_px: float) -> Detection:
@@ -263,21 +315,18 @@ def _failed(template: Template, reason: str, edge_offset_px: float) -> Detection
 
 
 def _second_peak(
-    raw: npt.NDArray[np.float32], j: int, i: int, separation_px: float, valid: bool
+    raw: npt.NDArray[np.float32],
+    maxima: npt.NDArray[np.uint8],
+    j: int,
+    i: int,
+    separation_px: float,
 ) -> float:
-    """Best local maximum (3 x 3) of the raw integer map inside its border and more than
-    ``separation_px`` from index (j, i); -inf when there is none. With ``valid`` False, the map
-    holds -inf at impossible shifts, which are never candidates."""
+    """Best local maximum (:func:`_local_maxima`) of the raw integer map more than
+    ``separation_px`` from index (j, i); -inf when there is none."""
     half = raw.shape[0] // 2
-    inner = raw[1:-1, 1:-1]
-    # Only inner points are tested and their neighbourhoods lie in the map: any border will do.
-    dilated = cv2.dilate(raw, _DILATE_3X3)
-    mask = cv2.compare(inner, dilated[1:-1, 1:-1], cv2.CMP_EQ)
     far = _squared_distances(half)[2 * half - j + 1 : 4 * half - j, 2 * half - i + 1 : 4 * half - i]
-    mask = cv2.bitwise_and(mask, (far > separation_px**2).view(np.uint8))
-    if not valid:
-        mask[np.isneginf(inner)] = 0
-    _, best, _, where = cv2.minMaxLoc(inner, mask)
+    mask = cv2.bitwise_and(maxima, (far > separation_px**2).view(np.uint8))
+    _, best, _, where = cv2.minMaxLoc(raw[1:-1, 1:-1], mask)
     return best if where[0] >= 0 else -math.inf
 
 
@@ -290,6 +339,8 @@ def detect_fiducial(
     subpixel_step_px: float = 0.1,
     subpixel_half_width_px: float = 1.0,
     separation_px: float | None = None,
+    clip_quantile: float | None = DEFAULT_CLIP_QUANTILE,
+    n_candidates: int = DEFAULT_CANDIDATES,
 ) -> Detection:
     """Find a fiducial near its predicted position (KVRes section 2, eq. 3).
 
@@ -309,6 +360,12 @@ def detect_fiducial(
     separation_px : float, optional
         Minimum distance of the second peak from the first; default half the smallest ring's
         projected radius, at least 2 px.
+    clip_quantile : float, optional
+        The searched pixels are clipped at this quantile of the searched patch before scoring
+        (default :data:`DEFAULT_CLIP_QUANTILE`; None scores the image as it is).
+    n_candidates : int
+        Local maxima of the integer map the peak is chosen from, by ring support
+        (default :data:`DEFAULT_CANDIDATES`; 1 takes the highest).
 
     Returns
     -------
@@ -331,6 +388,10 @@ def detect_fiducial(
             f"subpixel_step_px must be positive and at most subpixel_half_width_px, got "
             f"{subpixel_step_px!r} and {subpixel_half_width_px!r}"
         )
+    if clip_quantile is not None and not 0.5 <= clip_quantile <= 1.0:
+        raise ValueError(f"clip_quantile must be in [0.5, 1] or None, got {clip_quantile!r}")
+    if isinstance(n_candidates, bool) or not isinstance(n_candidates, int) or n_candidates < 1:
+        raise ValueError(f"n_candidates must be a positive integer, got {n_candidates!r}")
     if not template.ok:
         return _failed(template, template.reason, edge_offset_px)
 
@@ -344,7 +405,7 @@ def detect_fiducial(
     points = search_points(
         template, edge_offset_px=edge_offset_px, steps_per_px=steps_per_px, n_cells=n_cells
     )
-    coarse = coarse_map(img, points, half)
+    coarse = coarse_map(img, points, half, clip_quantile=clip_quantile)
     y_first, y_last, x_first, x_last = coarse.box
     contrast = _robust_contrast(coarse.patch)
     if not contrast > 0.0:
@@ -363,6 +424,9 @@ def detect_fiducial(
     if not inside:
         scores[np.isneginf(raw)] = np.nan
     j, i = divmod(int(raw.argmax()), window_px)
+    maxima = _local_maxima(raw, inside)
+    if n_candidates > 1 and 0 < j < window_px - 1 and 0 < i < window_px - 1:
+        j, i = _choose_peak(raw, maxima, coarse, points, template, n_candidates)
     shift_x, shift_y = float(i - half), float(j - half)
 
     fine = fine_map(img, points, coarse, half, (shift_x, shift_y), steps)
@@ -386,7 +450,7 @@ def detect_fiducial(
 
     if separation_px is None:
         separation_px = max(2.0, 0.5 * min(template.ring_radius_px.tolist()))
-    best_raw = _second_peak(raw, j, i, separation_px, inside)
+    best_raw = _second_peak(raw, maxima, j, i, separation_px)
     second = best_raw * scale if best_raw > -math.inf else math.nan
     ratio = (max(second, 0.0) if math.isfinite(second) else 0.0) / peak if peak > 0.0 else math.nan
 

@@ -24,6 +24,10 @@ point's 4 x 4 pixels, weighted by w (1 - alpha_y | alpha_y)(1 - alpha_x | alpha_
 the small product ``H^T A H``, whatever the number of points: no array of points times shifts,
 float64 throughout. Other steps take a general path (:func:`_general_fine_map`).
 
+Both maps may read the image clipped at a quantile of the searched patch (``clip_quantile`` of
+:func:`coarse_map`): a bound on the influence of a glint. :func:`steps_at` gives each point's
+step at integer shifts, from which the detector judges how evenly the rings support a peak.
+
 >>> import numpy as np
 >>> image = np.arange(12.0).reshape(3, 4)  # value = 4 * line + sample
 >>> sample_image(image, [[1.5, 0.0], [2.25, 1.5]]).tolist()
@@ -52,9 +56,11 @@ __all__ = [
     "edge_points",
     "fine_cells",
     "fine_map",
+    "patch_quantiles",
     "sample_image",
     "score_shifts",
     "search_points",
+    "steps_at",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -274,6 +280,8 @@ class CoarseMap(NamedTuple):
         The patch as a contiguous float array, exact (float32 for 8/16-bit images).
     first_pixel : (K,) ndarray of int
         Index of each point's pixel at shift (-half, -half) in ``values.ravel()``.
+    clip : float
+        The level ``values`` (and every pixel the maps read) are clipped at; +inf for none.
     """
 
     raw: npt.NDArray[np.float32]
@@ -281,6 +289,7 @@ class CoarseMap(NamedTuple):
     patch: npt.NDArray[np.generic]
     values: npt.NDArray[np.floating[Any]]
     first_pixel: IntArray
+    clip: float = math.inf
 
 
 _EXACT_IN_FLOAT32 = (
@@ -310,7 +319,53 @@ def _valid_range(low: int, high: int, size: int, half: int) -> tuple[int, int]:
     return max(0, half - low), min(2 * half, half + size - 2 - high)
 
 
-def coarse_map(image: npt.NDArray[np.generic], points: SearchPoints, half: int) -> CoarseMap:
+def patch_quantiles(
+    patch: npt.NDArray[np.generic], quantiles: tuple[float, ...], *, interpolate: bool = True
+) -> list[float]:
+    """Quantiles of a patch's values (numpy's linear interpolation), from order statistics.
+
+    Parameters
+    ----------
+    patch : ndarray
+    quantiles : tuple of float
+        Each in [0, 1].
+    interpolate : bool
+        False gives the lower order statistic instead (numpy's ``method="lower"``): a value
+        of the patch itself.
+
+    Notes
+    -----
+    For 8-bit images, and 16-bit ones of at least 4096 pixels, the order statistics come from
+    a histogram (exact for integers, and cheaper than a partial sort there); otherwise from one
+    partial sort.
+    """
+    values = patch.ravel()
+    last = values.size - 1
+    ranks = [q * last for q in quantiles]
+    below = [math.floor(r) for r in ranks]
+    kth = [k for b in below for k in (b, min(b + 1, last))]
+    if values.dtype == np.uint8 or (values.dtype == np.uint16 and values.size >= 4096):
+        # the k-th smallest value is the first whose cumulative count exceeds k
+        cumulative = np.bincount(values).cumsum()
+        order = [float(v) for v in cumulative.searchsorted(kth, side="right").tolist()]
+    else:
+        part = np.partition(values, sorted(set(kth)))
+        order = [float(part[k]) for k in kth]
+    if not interpolate:
+        return order[::2]
+    return [
+        order[2 * n] + (order[2 * n + 1] - order[2 * n]) * (r - b)
+        for n, (r, b) in enumerate(zip(ranks, below, strict=True))
+    ]
+
+
+def coarse_map(
+    image: npt.NDArray[np.generic],
+    points: SearchPoints,
+    half: int,
+    *,
+    clip_quantile: float | None = None,
+) -> CoarseMap:
     """Raw scores at the integer shifts -half..half about the template (rows = y).
 
     Parameters
@@ -318,6 +373,10 @@ def coarse_map(image: npt.NDArray[np.generic], points: SearchPoints, half: int) 
     image : (H, W) ndarray
     points : SearchPoints
     half : int
+    clip_quantile : float, optional
+        Clip the searched pixels at this quantile of the searched patch (its lower order
+        statistic, a pixel's value) before scoring: a bound on what a glint, brighter than
+        anything else around the plate, can add to the score. None for the plain image.
 
     Notes
     -----
@@ -341,10 +400,41 @@ def coarse_map(image: npt.NDArray[np.generic], points: SearchPoints, half: int) 
     else:
         values = patch.astype(np.float64)
         values32 = values.astype(np.float32)
+    clip = math.inf
+    if clip_quantile is not None:
+        clip = patch_quantiles(patch, (clip_quantile,), interpolate=False)[0]
+        np.minimum(values, clip, out=values)
+        if values32 is not values:
+            np.minimum(values32, np.float32(clip), out=values32)
     raw = np.asarray(cv2.matchTemplate(values32, kernel32, cv2.TM_CCORR), dtype=np.float32)
     x_first, x_last = _valid_range(ox, tx, image.shape[1], half)
     y_first, y_last = _valid_range(oy, ty, image.shape[0], half)
-    return CoarseMap(raw, (y_first, y_last, x_first, x_last), patch, values, flat)
+    return CoarseMap(raw, (y_first, y_last, x_first, x_last), patch, values, flat, clip)
+
+
+def steps_at(coarse: CoarseMap, points: SearchPoints, shifts: IntArray) -> FloatArray:
+    """Each template point's step, polarity x [I(p - e u) - I(p + e u)], at integer shifts.
+
+    Parameters
+    ----------
+    coarse : CoarseMap
+        Its (clipped) pixels are read.
+    points : SearchPoints
+    shifts : (C, 2) ndarray of int
+        (row, column) indices into ``coarse.raw``.
+
+    Returns
+    -------
+    (C, M) ndarray
+        Raw image units; the row sums are ``coarse.raw`` at those indices (in float64).
+    """
+    stride = coarse.values.shape[1]
+    offset = shifts[:, 0] * stride + shifts[:, 1]
+    index = (coarse.first_pixel[:, None] + _corner_offsets(stride)).ravel()
+    pixels = coarse.values.reshape(-1)[index[None, :] + offset[:, None]]  # (C, 4K)
+    terms = (pixels * points.corners).reshape(shifts.shape[0], -1, 4).sum(axis=2)  # (C, K)
+    m = terms.shape[1] // 2
+    return np.asarray(terms[:, :m] + terms[:, m:], dtype=np.float64)
 
 
 @functools.lru_cache(maxsize=64)
@@ -443,6 +533,7 @@ def _general_fine_map(
     weights: FloatArray,
     centre_shift: FloatArray,
     steps: FloatArray,
+    clip: float = math.inf,
 ) -> FloatArray:
     """Raw scores at shifts centre_shift + (steps[i], steps[j]), rows = y, exact bilinear.
 
@@ -460,6 +551,8 @@ def _general_fine_map(
     x0, y0 = start.min(axis=0)
     x1, y1 = start.max(axis=0) + n_cells
     patch = np.asarray(_crop(image, int(x0), int(y0), int(x1 - x0), int(y1 - y0)), np.float64)
+    if clip < math.inf:
+        patch = np.minimum(patch, clip)
     rows = (start[:, 1] - y0)[:, None] + np.arange(n_cells)  # (K, n)
     cols = (start[:, 0] - x0)[:, None] + np.arange(n_cells)
     cells = patch[rows[:, :, None], cols[:, None, :]]  # (K, n_y, n_x)
@@ -491,7 +584,8 @@ def fine_map(
     points : SearchPoints
         With fine-grid weights when ``steps`` are 1/N px apart (the table path).
     coarse : CoarseMap
-        Its patch serves the fine grid's pixels when they lie in it.
+        Its patch serves the fine grid's pixels when they lie in it; pixels read from the
+        image are clipped at its ``clip`` alike.
     half : int
         The integer window's half width.
     integer_shift : (x, y) floats
@@ -501,7 +595,9 @@ def fine_map(
     shift_x, shift_y = integer_shift
     if not points.steps_per_px:
         centre_shift = np.array([shift_x, shift_y])
-        return _general_fine_map(image, points.points.T, points.weights, centre_shift, steps)
+        return _general_fine_map(
+            image, points.points.T, points.weights, centre_shift, steps, coarse.clip
+        )
     step_values = steps.tolist()
     n_steps = len(step_values)
     n_cells = fine_cells(n_steps, points.steps_per_px)
@@ -533,6 +629,8 @@ def fine_map(
     x0, y0 = int(low[0]), int(low[1])
     width, height = int(high[0]) + n_cells - x0, int(high[1]) + n_cells - y0
     cells = np.asarray(_crop(image, x0, y0, width, height), dtype=np.float64)
+    if coarse.clip < math.inf:
+        cells = np.minimum(cells, coarse.clip)
     first_cell = np.dot(_row_major(width), start).astype(np.int64) - (y0 * width + x0)
     psi = np.empty((3, points.weights.size))
     np.subtract(shifted, start, out=psi[1:])

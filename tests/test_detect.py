@@ -69,7 +69,7 @@ def test_fast_maps_equal_the_direct_definition() -> None:
     rng, T, T_predicted = scene(1)
     image = add_noise(render(CAMERA, [PLATE], T, rng=rng), rng)
     template = build_template(PLATE, T_predicted, CAMERA)
-    detection = detect_fiducial(image, template, window_px=15)
+    detection = detect_fiducial(image, template, window_px=15, clip_quantile=None, n_candidates=1)
     scale = template.n_samples * detection.contrast
     ox = oy = detection.coarse_offsets_px
     shifts = np.stack(np.meshgrid(ox, oy), axis=-1)
@@ -295,3 +295,47 @@ def test_fine_map_equals_the_direct_definition_when_the_peak_is_on_the_window_ed
     fine = np.stack(np.meshgrid(detection.fine_offsets_x_px, detection.fine_offsets_y_px), axis=-1)
     direct = score_shifts(image, moved, fine) / scale
     np.testing.assert_allclose(detection.fine_scores, direct, rtol=0, atol=1e-12)
+
+
+def test_clipping_and_ring_support_resist_a_glint() -> None:
+    # Half-resolution plates with a bright spot (1.5 x the image's peak, sigma 1 px) one inner
+    # ring radius from the centre: measured, the plain search's median error is 0.23 px and
+    # the default one's 0.11 px, better on every seed.
+    half = half_model(CAMERA)
+    plain, robust = [], []
+    for seed in range(8):
+        rng, T, T_predicted = scene(500 + seed)
+        image = downsample(render(CAMERA, [PLATE], T, rng=rng)).astype(np.float64)
+        truth = true_centre_uv(half, PLATE, T)
+        template = build_template(PLATE, T_predicted, half, resolution="half")
+        angle = rng.uniform(0.0, 2.0 * np.pi)
+        spot = truth + float(np.min(template.ring_radius_px)) * np.array(
+            [np.cos(angle), np.sin(angle)]
+        )
+        yy, xx = np.mgrid[0 : image.shape[0], 0 : image.shape[1]]
+        glint = np.exp(-((xx - spot[0]) ** 2 + (yy - spot[1]) ** 2) / 2.0)
+        image = add_noise(image + 1.5 * image.max() * glint, rng)
+        found = detect_fiducial(image, template, clip_quantile=None, n_candidates=1)
+        plain.append(float(np.linalg.norm(found.detected_uv - truth)))
+        found = detect_fiducial(image, template)
+        robust.append(float(np.linalg.norm(found.detected_uv - truth)))
+    assert np.median(robust) <= 0.6 * np.median(plain)
+    assert max(robust) < 0.3
+    assert np.all(np.array(robust) < np.array(plain))
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        ({"clip_quantile": 0.2}, "clip_quantile"),
+        ({"clip_quantile": 1.5}, "clip_quantile"),
+        ({"n_candidates": 0}, "n_candidates"),
+        ({"n_candidates": 2.0}, "n_candidates"),
+    ],
+)
+def test_robust_search_options_are_checked(options, message) -> None:
+    rng, T, T_predicted = scene(3)
+    image = render(CAMERA, [PLATE], T, rng=rng)
+    template = build_template(PLATE, T_predicted, CAMERA)
+    with pytest.raises(ValueError, match=message):
+        detect_fiducial(image, template, **options)

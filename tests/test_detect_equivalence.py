@@ -1,11 +1,13 @@
 """The fast detector against a straightforward one: same detections, same maps.
 
-``reference_detect`` below follows KVRes section 2 with no speed tricks: every score by direct
-bilinear sampling (:func:`kvres_core.detect.score_shifts`), the contrast by ``np.percentile``,
-the paraboloid by ``np.linalg.lstsq``, the runner-up by ``scipy.ndimage.maximum_filter``. A
-future speed-up of :func:`kvres_core.detect.detect_fiducial` must keep agreeing with it on
-these plates: the integer map to the float32 rounding of its correlation (1e-6 of a point's
-full-contrast score), everything derived from the 0.1 px map to 1e-9.
+``reference_detect`` below follows KVRes section 2 with no speed tricks: the image clipped at
+the 98th percentile of the searched pixels (``np.percentile``, ``method="lower"``), every score
+by direct bilinear sampling (:func:`kvres_core.detect.score_shifts`), the contrast by
+``np.percentile``, the local maxima by ``scipy.ndimage.maximum_filter``, the peak among the
+five highest by the median step of each ring (direct sampling), the paraboloid by
+``np.linalg.lstsq``. A future speed-up of :func:`kvres_core.detect.detect_fiducial` must keep
+agreeing with it on these plates: the integer map to the float32 rounding of its correlation
+(1e-6 of a point's full-contrast score), everything derived from the 0.1 px map to 1e-9.
 """
 
 from __future__ import annotations
@@ -58,6 +60,7 @@ def reference_detect(image: np.ndarray, template: Template, *, window_px: int) -
     patch = image[np.ix_(rows, cols)].astype(np.float64)
     contrast = float(np.percentile(patch, 95) - np.percentile(patch, 5))
     scale = 1.0 / (template.n_samples * contrast)
+    image = np.minimum(image.astype(np.float64), np.percentile(patch, 98, method="lower"))
 
     offsets = np.arange(-half, half + 1, dtype=np.float64)
     shifts = np.stack(np.meshgrid(offsets, offsets), axis=-1)
@@ -67,7 +70,23 @@ def reference_detect(image: np.ndarray, template: Template, *, window_px: int) -
     valid = np.all((low + shifts >= 0) & (high + shifts + 1 <= size - 1), axis=-1)
     coarse = np.where(valid, coarse, np.nan)
     filled = np.where(valid, coarse, -np.inf)
-    j, i = np.unravel_index(int(np.argmax(filled)), filled.shape)
+    local = filled == ndimage.maximum_filter(filled, size=3, mode="nearest")
+    local[[0, -1], :] = local[:, [0, -1]] = False  # inside the window's border
+    # The peak: of the five highest positive local maxima, the one whose rings' median steps
+    # are the highest at their lowest.
+    maxima = np.argwhere(local & valid & (filled > 0))
+    maxima = maxima[np.argsort(-filled[maxima[:, 0], maxima[:, 1]], kind="stable")][:5]
+    m = template.n_samples
+    support = []
+    for j, i in maxima:
+        values = ndimage.map_coordinates(
+            image, (points + np.array([offsets[i], offsets[j]]))[:, ::-1].T, order=1, mode="nearest"
+        )
+        steps = template.polarity * (values[:m] - values[m:])
+        support.append(
+            min(np.median(steps[template.ring_index == r]) for r in np.unique(template.ring_index))
+        )
+    j, i = maxima[int(np.argmax(support))]
     integer_shift = np.array([offsets[i], offsets[j]])
 
     steps = 0.1 * np.arange(-10, 11)
@@ -88,10 +107,8 @@ def reference_detect(image: np.ndarray, template: Template, *, window_px: int) -
     sharpness = -float(np.linalg.eigvalsh(hessian).max()) / 0.1**2 / peak
 
     separation = max(2.0, 0.5 * float(np.min(template.ring_radius_px)))
-    local = filled == ndimage.maximum_filter(filled, size=3, mode="nearest")
     yy, xx = np.mgrid[0:window_px, 0:window_px]
     candidates = local & valid & ((xx - i) ** 2 + (yy - j) ** 2 > separation**2)
-    candidates[[0, -1], :] = candidates[:, [0, -1]] = False  # inside the window's border
     second = float(filled[candidates].max()) if candidates.any() else math.nan
     return Reference(integer_shift, coarse, fine, shift, peak, sharpness, contrast, second)
 
