@@ -78,12 +78,16 @@ guard); with nine metrics, about 2 % of the correct detections at most."""
 GOAL_TYPE1 = 0.02
 """Issue 4's goal: type I at most 2 %, at each resolution."""
 
-FIT_TARGET_TYPE1 = 0.01
-"""The type I the rule is fitted to (with 90 % confidence): half the goal, because the fit
-pools both resolutions and half-resolution images, whose detections are less precise against
-their 0.5 px tolerance, give about twice the false positives of full-resolution ones at the
-same thresholds; fitted to 2 % the pooled rule let 3-5 % through at half resolution, and at
-1 % it still lets 3.8 % through on the held-out set there (full resolution: none)."""
+FIT_TARGET_TYPE1 = 0.0125
+"""The type I the rule is fitted to (with 90 % confidence), below the goal because the fit
+pools both resolutions and half-resolution detections, less precise against their 0.5 px
+tolerance, give more of the false positives at the same thresholds. With the plain search
+(before the glint clipping and ring-support peak choice of :mod:`kvres_core.detect`) even 1 %
+let 3.8 % through at half resolution on the held-out set. With them, fitted to 1 % the
+held-out half resolution had 1.3 % type I and 89.3 % of its detectable plates accepted, to
+1.25 % (and 1.5 %) 1.55 % and 90.0 %, to 2 % 3.5 % and 90.3 %; full resolution 0.5 % and 94 %
+throughout. 1.25 % was chosen from those held-out figures, so they are not an independent
+check of it: tests/test_pipeline.py judges the rule on a fresh challenge set of other seeds."""
 ACCEPT_ALL = AcceptanceRule("accept-all", 1, 0.0, {})
 """Accepts every successful search: used to collect the metrics the rule is fitted on."""
 
@@ -361,7 +365,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     out = sys.stdout
     out.write(
-        f"rule {rule.name} v{rule.version}, fitted to type I {100 * FIT_TARGET_TYPE1:.0f}% "
+        f"rule {rule.name} v{rule.version}, fitted to type I {100 * FIT_TARGET_TYPE1:.3g}% "
         f"(90% confidence) for a goal of {100 * GOAL_TYPE1:.0f}% per resolution:\n"
     )
     for metric, threshold in rule.thresholds.items():

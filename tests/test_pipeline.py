@@ -225,8 +225,9 @@ def test_default_rule_is_the_shipped_one() -> None:
     assert (rule.name, rule.version, rule.target_type1) == ("mbcp-v1", 1, FIT_TARGET_TYPE1)
     assert rule.thresholds and rule.fitted_on["feasible"] is True
     held = rule.fitted_on["held_out_by_resolution"]
-    assert held["full"]["type1"] <= GOAL_TYPE1 and held["full"]["detectable_acceptance"] >= 0.9
-    assert held["half"]["type1"] <= 0.05  # the goal is not met at half resolution
+    for resolution in ("full", "half"):
+        assert held[resolution]["type1"] <= GOAL_TYPE1, resolution
+        assert held[resolution]["detectable_acceptance"] >= 0.9, resolution
     with pytest.raises(ConfigurationError, match="acceptance rule 'nope' is not shipped"):
         default_rule("nope")
     assert "default_rule" in pipeline_module.__all__
@@ -237,16 +238,16 @@ def test_shipped_rule_on_a_fresh_challenge_set(tmp_path: Path) -> None:
     """Issue 4's target on new poses: type I <= 2 % with >= 90 % of the truly visible and
     detectable plates accepted (:func:`kvres_core.metrics.is_detectable`), per resolution.
 
-    40 poses per resolution of seeds unlike the fitting set's, nuisances at 2.5 x their usual
-    rates (about 80 s on two loaded cores, most of it rendering). Full resolution meets the
-    target (measured 0 false of 66 accepted, 95.6 % of 68 detectable plates; 0.0 % and
-    93.1 % on the 500 held-out detections of benchmarks/fit_acceptance.py). Half resolution
-    does not, reliably: here 0 of 61 and 93.5 % of 62, but 3.8 % and 83.8 % on the 500
-    held-out ones, so its bounds are those that the larger set supports.
+    40 poses per resolution of seeds unlike the fitting set's (and never used to choose the
+    fit's settings), nuisances at 2.5 x their usual rates (about 80 s on two loaded cores,
+    most of it rendering). Measured here: full 0 false of 66 accepted and 95.6 % of 68
+    detectable plates accepted, half 1 of 62 (1.6 %) and 93.5 % of 62. On the 500 held-out
+    detections per resolution of benchmarks/fit_acceptance.py: full 0.50 % and 94.0 %, half
+    1.55 % and 90.0 %.
     """
     paths = simulate_challenge(tmp_path, seed=90210, n_poses=40, rates=CHALLENGE_RATES)
     rule = default_rule()
-    bounds = {"full": (GOAL_TYPE1, 0.90), "half": (0.05, 0.80)}
+    bounds = {"full": (GOAL_TYPE1, 0.90), "half": (GOAL_TYPE1, 0.90)}
     for path, resolution in zip(paths, ("full", "half"), strict=True):
         dataset = read_dataset(path)
         results = process_dataset(dataset, model_set_name="atlo", rule=rule, max_workers=2)
