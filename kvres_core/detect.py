@@ -33,6 +33,7 @@ correlation.
 from __future__ import annotations
 
 import functools
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -48,7 +49,6 @@ from kvres_core.score_maps import (
     edge_points,
     fine_cells,
     fine_map,
-    patch_quantiles,
     sample_image,
     score_shifts,
     search_points,
@@ -240,12 +240,6 @@ def _paraboloid_peak(
     return 0.0, 0.0, z11, (a, b, d)
 
 
-def _robust_contrast(patch: npt.NDArray[np.generic]) -> float:
-    """95th minus 5th percentile (numpy's linear interpolation), from the order statistics."""
-    low, high = patch_quantiles(patch, (0.05, 0.95))
-    return float(high - low)
-
-
 def _local_maxima(raw: npt.NDArray[np.float32], valid: bool) -> npt.NDArray[np.uint8]:
     """Mask (255) of the 3 x 3 local maxima of the raw integer map inside its border. With
     ``valid`` False, the map holds -inf at impossible shifts, which are never maxima."""
@@ -278,10 +272,17 @@ def _choose_peak(
         top = np.argpartition(-values, n_candidates - 1)[:n_candidates]
         where = where[top]
     rows, cols = np.divmod(where, inner.shape[1])
+    if where.size == 1:
+        return int(rows[0]) + 1, int(cols[0]) + 1
     shifts = np.stack([rows + 1, cols + 1], axis=1)
-    rings = [np.flatnonzero(template.ring_index == r) for r in np.unique(template.ring_index)]
     steps = steps_at(coarse, points, shifts)
-    support = np.stack([np.median(steps[:, ring], axis=1) for ring in rings]).min(axis=0)
+    # The template's points run ring by ring: each ring is a slice.
+    bounds = [0, *(np.flatnonzero(np.diff(template.ring_index)) + 1).tolist(), steps.shape[1]]
+    support = np.full(shifts.shape[0], np.inf)
+    for a, b in itertools.pairwise(bounds):
+        middle = [(a + b - 1) // 2 - a, (a + b) // 2 - a]
+        part = np.partition(steps[:, a:b], middle, axis=1)
+        np.minimum(support, 0.5 * (part[:, middle[0]] + part[:, middle[1]]), out=support)
     best = int(np.argmax(support))
     return int(shifts[best, 0]), int(shifts[best, 1])
 
@@ -407,7 +408,7 @@ def detect_fiducial(
     )
     coarse = coarse_map(img, points, half, clip_quantile=clip_quantile)
     y_first, y_last, x_first, x_last = coarse.box
-    contrast = _robust_contrast(coarse.patch)
+    contrast = coarse.contrast
     if not contrast > 0.0:
         return _failed(template, "the image is flat around the prediction", edge_offset_px)
     if x_first > x_last or y_first > y_last:

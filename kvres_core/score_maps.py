@@ -280,6 +280,9 @@ class CoarseMap(NamedTuple):
         The patch as a contiguous float array, exact (float32 for 8/16-bit images).
     first_pixel : (K,) ndarray of int
         Index of each point's pixel at shift (-half, -half) in ``values.ravel()``.
+    contrast : float
+        The patch's robust contrast, its 95th minus 5th percentile (numpy's linear
+        interpolation), before clipping.
     clip : float
         The level ``values`` (and every pixel the maps read) are clipped at; +inf for none.
     """
@@ -289,6 +292,7 @@ class CoarseMap(NamedTuple):
     patch: npt.NDArray[np.generic]
     values: npt.NDArray[np.floating[Any]]
     first_pixel: IntArray
+    contrast: float
     clip: float = math.inf
 
 
@@ -320,18 +324,26 @@ def _valid_range(low: int, high: int, size: int, half: int) -> tuple[int, int]:
 
 
 def patch_quantiles(
-    patch: npt.NDArray[np.generic], quantiles: tuple[float, ...], *, interpolate: bool = True
+    patch: npt.NDArray[np.generic],
+    quantiles: tuple[float, ...],
+    *,
+    lower: tuple[float, ...] = (),
 ) -> list[float]:
-    """Quantiles of a patch's values (numpy's linear interpolation), from order statistics.
+    """Quantiles of a patch's values from its order statistics, in one pass.
 
     Parameters
     ----------
     patch : ndarray
     quantiles : tuple of float
-        Each in [0, 1].
-    interpolate : bool
-        False gives the lower order statistic instead (numpy's ``method="lower"``): a value
-        of the patch itself.
+        Each in [0, 1], by numpy's linear interpolation.
+    lower : tuple of float
+        Each in [0, 1], as the lower order statistic (numpy's ``method="lower"``): a value of
+        the patch itself.
+
+    Returns
+    -------
+    list of float
+        ``quantiles``' values, then ``lower``'s.
 
     Notes
     -----
@@ -344,6 +356,7 @@ def patch_quantiles(
     ranks = [q * last for q in quantiles]
     below = [math.floor(r) for r in ranks]
     kth = [k for b in below for k in (b, min(b + 1, last))]
+    kth += [math.floor(q * last) for q in lower]
     if values.dtype == np.uint8 or (values.dtype == np.uint16 and values.size >= 4096):
         # the k-th smallest value is the first whose cumulative count exceeds k
         cumulative = np.bincount(values).cumsum()
@@ -351,12 +364,11 @@ def patch_quantiles(
     else:
         part = np.partition(values, sorted(set(kth)))
         order = [float(part[k]) for k in kth]
-    if not interpolate:
-        return order[::2]
-    return [
+    out = [
         order[2 * n] + (order[2 * n + 1] - order[2 * n]) * (r - b)
         for n, (r, b) in enumerate(zip(ranks, below, strict=True))
     ]
+    return out + order[2 * len(quantiles) :]
 
 
 def coarse_map(
@@ -401,15 +413,17 @@ def coarse_map(
         values = patch.astype(np.float64)
         values32 = values.astype(np.float32)
     clip = math.inf
-    if clip_quantile is not None:
-        clip = patch_quantiles(patch, (clip_quantile,), interpolate=False)[0]
+    if clip_quantile is None:
+        low, high = patch_quantiles(patch, (0.05, 0.95))
+    else:
+        low, high, clip = patch_quantiles(patch, (0.05, 0.95), lower=(clip_quantile,))
         np.minimum(values, clip, out=values)
         if values32 is not values:
             np.minimum(values32, np.float32(clip), out=values32)
     raw = np.asarray(cv2.matchTemplate(values32, kernel32, cv2.TM_CCORR), dtype=np.float32)
     x_first, x_last = _valid_range(ox, tx, image.shape[1], half)
     y_first, y_last = _valid_range(oy, ty, image.shape[0], half)
-    return CoarseMap(raw, (y_first, y_last, x_first, x_last), patch, values, flat, clip)
+    return CoarseMap(raw, (y_first, y_last, x_first, x_last), patch, values, flat, high - low, clip)
 
 
 def steps_at(coarse: CoarseMap, points: SearchPoints, shifts: IntArray) -> FloatArray:
@@ -432,7 +446,8 @@ def steps_at(coarse: CoarseMap, points: SearchPoints, shifts: IntArray) -> Float
     offset = shifts[:, 0] * stride + shifts[:, 1]
     index = (coarse.first_pixel[:, None] + _corner_offsets(stride)).ravel()
     pixels = coarse.values.reshape(-1)[index[None, :] + offset[:, None]]  # (C, 4K)
-    terms = (pixels * points.corners).reshape(shifts.shape[0], -1, 4).sum(axis=2)  # (C, K)
+    corners = points.corners.reshape(-1, 4)
+    terms = np.einsum("ckf,kf->ck", pixels.reshape(shifts.shape[0], -1, 4), corners)  # (C, K)
     m = terms.shape[1] // 2
     return np.asarray(terms[:, :m] + terms[:, m:], dtype=np.float64)
 
