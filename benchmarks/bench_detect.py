@@ -15,11 +15,15 @@ detector gets the same template of that prediction, the same image and the same 
 3. ``detect_ellipse``: ``cv2.Canny`` edges and ``cv2.fitEllipse`` on the ring contours.
 
 Columns: **detected** = correct detections (within 1 px of the true centre at full resolution,
-0.5 px at half) over plates truly visible; **type I** and **accepted** = false-positive rate
-and the share of visible plates accepted and correct after each method's own acceptance rule
-(:func:`kvres_core.acceptance.fit_acceptance`, target ``--target-type1``), fitted on one half
-of the poses and reported on the other; **median / p95 error** = centre error against the truth,
-pixels of that resolution, over the visible plates the method returned a point for;
+0.5 px at half) over plates truly visible and detectable (:func:`kvres_core.metrics.
+is_detectable` of the truth, as ``benchmarks/fit_acceptance.py`` labels them); **type I** and
+**accepted** = false-positive rate and the share of detectable plates accepted and correct
+after each method's own acceptance rule, every method's fitted alike: two-fold over the poses
+(fitted on one half, judged on the other, both ways, pooled), with fit_acceptance's metrics and
+guard, to the plain training type I ``--target-type1`` (a confidence bound would be held to it
+on a fold's hundred-odd detections only by rejecting nearly everything); **median / p95
+error** = centre error against the truth, pixels of that resolution, over the visible plates
+the method returned a point for;
 **ms / image** = median over images of the best of ``--repeat`` timed runs, all methods
 interleaved on the same image (then per resolution); **x NCC** = median over images of the
 method's time over NCC's on the same image. Times are single calls in one process; a dataset
@@ -47,13 +51,24 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from fit_acceptance import FIT_METRICS, GUARD_QUANTILE, _true_camera
 
-from kvres_core.acceptance import METRIC_SENSE, evaluate_acceptance, fit_acceptance
+from kvres_core.acceptance import (
+    METRIC_SENSE,
+    AcceptanceRule,
+    evaluate_acceptance,
+    fit_acceptance,
+)
 from kvres_core.arm import forward_kinematics
 from kvres_core.baselines import detect_ellipse, detect_ncc
 from kvres_core.dataset import Dataset, read_dataset, read_image
 from kvres_core.detect import DEFAULT_WINDOW_PX, detect_fiducial
-from kvres_core.metrics import detection_metrics, is_correct
+from kvres_core.metrics import (
+    detection_metrics,
+    is_correct,
+    is_detectable,
+    ring_minor_radius_px,
+)
 from kvres_core.score_maps import coarse_map, fine_cells, fine_map, search_points
 from kvres_core.sim import NuisanceRates, simulate
 from kvres_core.stereo import triangulate
@@ -86,6 +101,7 @@ class Record:
     pose_index: int
     resolution: str
     visible: bool
+    detectable: bool
     true_uv: np.ndarray
     detected_uv: np.ndarray
     ok: bool
@@ -189,6 +205,26 @@ def run(args: argparse.Namespace) -> dict[str, list[Record]]:
                 if f["fiducial"] == fiducial.name
             )
             true_uv = np.array(entry["sample_line"] or [np.nan, np.nan], dtype=np.float64)
+            world = truth["worlds"][truth_by_pose[pose.pose_id]["world"]]
+            inner_m = min(
+                r["radius_m"]
+                for f in world["fiducials"]
+                if f["name"] == fiducial.name
+                for r in f["rings"]
+            )
+            angle = entry["view_angle_deg"]
+            detectable = bool(
+                is_detectable(
+                    visible=bool(entry["visible"]),
+                    view_angle_deg=np.nan if angle is None else float(angle),
+                    inner_minor_px=ring_minor_radius_px(
+                        _true_camera(world[side], pose.resolution),
+                        entry["xyz_m"],
+                        entry["normal"],
+                        inner_m,
+                    ),
+                )
+            )
             image = read_image(path)
             template = build_template(fiducial, T, camera, resolution=pose.resolution)
             best = dict.fromkeys(names, math.inf)
@@ -222,6 +258,7 @@ def run(args: argparse.Namespace) -> dict[str, list[Record]]:
                         pose_index=k,
                         resolution=pose.resolution,
                         visible=bool(entry["visible"]),
+                        detectable=detectable,
                         true_uv=true_uv,
                         detected_uv=np.asarray(detection.detected_uv, dtype=np.float64),
                         ok=bool(detection.ok) and template.ok,
@@ -274,34 +311,39 @@ def summarise(records: list[Record], *, target_type1: float, seed: int) -> dict[
     correct &= visible & ok
     error = np.linalg.norm(detected - truth, axis=1)
 
-    # Acceptance: each method's own metrics, fitted on half the poses, judged on the rest.
+    # Acceptance: each method's own metrics, fitted on half the poses and judged on the other,
+    # both ways; the two held-out halves pooled.
+    detectable = np.array([r.detectable for r in records])
     columns = {
         name: np.array([r.metrics.get(name, math.nan) for r in records], dtype=np.float64)
         for name in ("ok", *METRIC_SENSE)
     }
-    usable = [
-        m for m in METRIC_SENSE if m != "normal_offset_px" and np.any(np.isfinite(columns[m][ok]))
-    ]
+    usable = [m for m in FIT_METRICS if np.any(np.isfinite(columns[m][ok]))]
     poses = np.array([r.pose_index for r in records])
     order = np.random.default_rng(seed).permutation(np.unique(poses))
-    train = np.isin(poses, order[: order.size // 2])
-    rule = fit_acceptance(
-        {m: c[train] for m, c in columns.items()},
-        correct[train],
-        target_type1=target_type1,
-        metric_names=usable,
-    )
-    held = ~train
+    first = np.isin(poses, order[: order.size // 2])
+    accepted = np.zeros(n, dtype=bool)
+    for train in (first, ~first):
+        rule = fit_acceptance(
+            {m: c[train] for m, c in columns.items()},
+            correct[train],
+            target_type1=target_type1,
+            metric_names=usable,
+            confidence=None,
+            guard_quantile=GUARD_QUANTILE,
+        )
+        held = ~train
+        accepted[held] = rule.accept({m: c[held] for m, c in columns.items()})
     report = evaluate_acceptance(
-        rule,
-        {m: c[held] for m, c in columns.items()},
-        correct[held],
-        detectable=visible[held],
+        AcceptanceRule("judged", 1, target_type1, {}),
+        {"ok": accepted.astype(np.float64)},
+        correct,
+        detectable=detectable,
     )
     out = {
         "images": float(n),
         "visible": float(np.sum(visible)),
-        "detected": float(np.sum(correct) / max(1, np.sum(visible))),
+        "detected": float(np.sum(correct & detectable) / max(1, np.sum(detectable))),
         "type1": report.type1,
         "accepted": report.detectable_acceptance,
         "ms": 1000.0 * float(np.nanmedian([r.seconds for r in records])),
@@ -311,6 +353,7 @@ def summarise(records: list[Record], *, target_type1: float, seed: int) -> dict[
         out[f"median_{res}"] = float(np.median(error[rows])) if np.any(rows) else math.nan
         out[f"p95_{res}"] = float(np.percentile(error[rows], 95)) if np.any(rows) else math.nan
         out[f"n_{res}"] = float(np.sum(visible & (resolution == res)))
+        out[f"detectable_{res}"] = float(np.sum(detectable & (resolution == res)))
         seconds = [r.seconds for r in records if r.resolution == res]
         out[f"ms_{res}"] = 1000.0 * float(np.nanmedian(seconds)) if seconds else math.nan
     return out
@@ -361,7 +404,8 @@ def main() -> None:
     print(
         f"\n{args.pairs} pairs (seed {args.seed}), {int(any_rows['images'])} images, "
         f"{int(any_rows['visible'])} with the plate visible ({int(any_rows['n_full'])} full, "
-        f"{int(any_rows['n_half'])} half resolution); prediction error {args.error_mm} mm, "
+        f"{int(any_rows['n_half'])} half resolution; detectable {int(any_rows['detectable_full'])}"
+        f" full, {int(any_rows['detectable_half'])} half); prediction error {args.error_mm} mm, "
         f"{args.error_mrad} mrad (1 sigma per axis); type I target {args.target_type1:.0%}; "
         f"{time.perf_counter() - t0:.0f} s\n"
     )
