@@ -51,7 +51,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from fit_acceptance import FIT_METRICS, GUARD_QUANTILE, _true_camera
+from fit_acceptance import FIT_METRICS, FIXED_THRESHOLDS, GUARD_QUANTILE, _true_camera
 
 from kvres_core.acceptance import (
     METRIC_SENSE,
@@ -329,6 +329,7 @@ def summarise(records: list[Record], *, target_type1: float, seed: int) -> dict[
             correct[train],
             target_type1=target_type1,
             metric_names=usable,
+            fixed={m: t for m, t in FIXED_THRESHOLDS.items() if m in usable},
             confidence=None,
             guard_quantile=GUARD_QUANTILE,
         )

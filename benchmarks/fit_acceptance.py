@@ -39,6 +39,7 @@ import numpy as np
 from kvres_core.acceptance import (
     DEFAULT_FIT_METRICS,
     AcceptanceRule,
+    Threshold,
     evaluate_acceptance,
     fit_acceptance,
     write_rule,
@@ -70,6 +71,13 @@ FIT_METRICS = tuple(m for m in DEFAULT_FIT_METRICS if m != "shift_px")
 """The metrics the rule may use: the defaults less ``shift_px``, which measures the models'
 prediction error (several pixels before a refit) more than the detection's quality; the
 detector already rejects a peak on the edge of its window."""
+
+FIXED_THRESHOLDS = {"ray_gap_mm": Threshold("max", 20.0)}
+"""Thresholds set, not fitted. The ray gap measures the calibration as well as the detection: a
+camera turned by 0.5 degree (the size real rovers show) moves its ray by about 10 mm at the arm's
+working range of about 1.2 m, and every detection after it would fail a fitted limit (fitted, it
+came out at 1.6 mm). Held at 20 mm, it still rejects the gross false detections of one camera
+(off by tens of pixels, a gap of tens of millimetres) while the diagnosis sees the moved camera."""
 
 GUARD_QUANTILE = 0.002
 """Each threshold rejects at least this share of the correct training detections (a one-class
@@ -321,6 +329,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         train["correct"],
         target_type1=FIT_TARGET_TYPE1,
         metric_names=FIT_METRICS,
+        fixed=FIXED_THRESHOLDS,
         guard_quantile=GUARD_QUANTILE,
         name="mbcp-v1",
         version=1,

@@ -235,6 +235,7 @@ def fit_acceptance(
     *,
     target_type1: float = 0.05,
     metric_names: Sequence[str] | None = None,
+    fixed: Mapping[str, Threshold] | None = None,
     confidence: float | None = 0.9,
     guard_quantile: float = 0.005,
     n_candidates: int = 41,
@@ -253,6 +254,11 @@ def fit_acceptance(
         Training labels.
     target_type1 : float
         In [0, 1).
+    fixed : mapping of str to Threshold, optional
+        Thresholds set rather than fitted: they apply throughout the fit (a row failing one is
+        rejected from the start) and are part of the rule; their metrics are not fitted. For a
+        limit that must stay loose whatever the training set says, such as the ray gap, which
+        measures the calibration as well as the detection.
     confidence : float or None
         The training type I must meet the target with this confidence: its one-sided
         Clopper-Pearson upper bound at this level is held to ``target_type1``, so that the
@@ -289,12 +295,25 @@ def fit_acceptance(
         raise ValueError(f"guard_quantile must be in [0, 0.5), got {guard_quantile!r}")
     if n_candidates < 2:
         raise ValueError(f"n_candidates must be at least 2, got {n_candidates!r}")
+    fixed = dict(fixed or {})
     if metric_names is None:
         metric_names = [
             m
             for m in DEFAULT_FIT_METRICS
             if m in metrics and np.any(np.isfinite(np.asarray(metrics[m], dtype=np.float64)))
         ]
+    unknown_fixed = [m for m in fixed if m not in METRIC_SENSE]
+    if unknown_fixed:
+        raise ValueError(
+            f"fixed has unknown metrics {unknown_fixed!r}; known: {list(METRIC_SENSE)!r}"
+        )
+    wrong_sense = [m for m, t in fixed.items() if t.sense != METRIC_SENSE[m]]
+    if wrong_sense:
+        raise ValueError(
+            f"fixed thresholds {wrong_sense!r} have the wrong sense; "
+            f"expected {[METRIC_SENSE[m] for m in wrong_sense]!r}"
+        )
+    metric_names = [m for m in metric_names if m not in fixed]
     unknown = [m for m in metric_names if m not in METRIC_SENSE]
     if unknown:
         raise ValueError(
@@ -302,10 +321,12 @@ def fit_acceptance(
         )
     if not metric_names:
         raise ValueError("metrics has no usable metric column")
-    columns = _table(metrics, metric_names)
+    columns = _table(metrics, [*metric_names, *fixed])
     n = next(iter(columns.values())).shape[0]
     labels = _labels(correct, n, "correct")
     base = _ok_column(metrics, n)
+    for m, threshold in fixed.items():
+        base &= threshold.passes(columns[m])
 
     # passes[m][c]: which rows pass candidate c of metric m; candidate 0 = no threshold.
     # Guards: each metric starts at the threshold that rejects guard_quantile of the correct
@@ -400,6 +421,7 @@ def fit_acceptance(
         for m in metric_names
         if state[m] > 0
     }
+    thresholds.update(fixed)
     report = _report(accepted, labels, None)
     provenance = dict(fitted_on or {})
     provenance.update(
@@ -412,6 +434,7 @@ def fit_acceptance(
         type2=report.type2,
         feasible=bool(report.n_accepted > 0 and type1(accepted) <= target_type1),
         metrics=list(metric_names),
+        fixed={m: {t.sense: t.value} for m, t in fixed.items()},
     )
     return AcceptanceRule(name, version, float(target_type1), thresholds, provenance)
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -199,6 +200,35 @@ def test_fit_separates_a_simple_labelled_set() -> None:
     )
     assert set(guarded.thresholds) == {"peak_score", "shift_px"}
     assert guarded.fitted_on["n_accepted"] >= 196
+
+
+def test_fixed_threshold_is_kept_and_applies_during_the_fit() -> None:
+    """A set limit stays as set and the rest is fitted around it: trained where no camera had
+    moved, a fitted ray-gap limit rejects every detection of a camera that moves later."""
+    rng = np.random.default_rng(1)
+    n_good, n_bad = 300, 60
+    # correct detections: small ray gaps; wrong ones: a low peak score or a gap of tens of mm
+    gap = np.r_[rng.uniform(0.0, 1.5, n_good), rng.uniform(0.0, 1.5, 30), rng.uniform(30, 80, 30)]
+    score = np.r_[rng.uniform(0.55, 1.0, n_good), rng.uniform(0, 0.5, 30), rng.uniform(0.55, 1, 30)]
+    table = {"peak_score": score, "ray_gap_mm": gap}
+    correct = np.r_[np.ones(n_good, bool), np.zeros(n_bad, bool)]
+    moved = {"peak_score": rng.uniform(0.55, 1.0, 50), "ray_gap_mm": rng.uniform(4.0, 12.0, 50)}
+    options: dict[str, Any] = {"target_type1": 0.01, "guard_quantile": 0.002, "confidence": None}
+    free = fit_acceptance(table, correct, **options)
+    assert free.thresholds["ray_gap_mm"].value < 2.0
+    assert not np.any(free.accept(moved))
+    limit = Threshold("max", 20.0)
+    fixed = fit_acceptance(table, correct, fixed={"ray_gap_mm": limit}, **options)
+    assert fixed.thresholds["ray_gap_mm"] == limit
+    assert fixed.fitted_on["metrics"] == ["peak_score"]
+    assert fixed.fitted_on["fixed"] == {"ray_gap_mm": {"max": 20.0}}
+    report = evaluate_acceptance(fixed, table, correct)
+    assert report.type1 <= 0.01 and report.n_accepted >= 0.98 * n_good
+    assert np.all(fixed.accept(moved))
+    with pytest.raises(ValueError, match="wrong sense"):
+        fit_acceptance(table, correct, fixed={"ray_gap_mm": Threshold("min", 1.0)})
+    with pytest.raises(ValueError, match="fixed has unknown metrics"):
+        fit_acceptance(table, correct, fixed={"nope": limit})
 
 
 def test_rule_round_trips_through_json(tmp_path: Path) -> None:
