@@ -15,7 +15,10 @@ best (the smallest over rings of the median step across the ring), so that a few
 do not outvote a whole dimmed plate. On the half-resolution challenge sets of
 ``benchmarks/fit_acceptance.py`` the two raise the share of detectable plates found within
 0.5 px from 88.1 % to 93.8 % (seed 4103) and from 94.6 % to 96.9 % (seed 4101); either alone
-gives about half of that. The maps are KVRes eq. 3 of the clipped pixels; ``clip_quantile=None,
+gives about half of that. The choice among candidates is made only when it can matter, when
+the best runner-up apart from the highest peak scores at least half of it
+(:data:`DEFAULT_CANDIDATE_RATIO`): 12-20 % of the challenge sets' detections, with the same
+share found. The maps are KVRes eq. 3 of the clipped pixels; ``clip_quantile=None,
 n_candidates=1`` gives the plain search.
 
 Scores are reported raw and normalised: divided by the number of template points and by a
@@ -58,6 +61,7 @@ from kvres_core.template import Resolution, Template
 
 __all__ = [
     "DEFAULT_CANDIDATES",
+    "DEFAULT_CANDIDATE_RATIO",
     "DEFAULT_CLIP_QUANTILE",
     "DEFAULT_WINDOW_PX",
     "Detection",
@@ -89,6 +93,15 @@ DEFAULT_CANDIDATES = 5
 every ring supports it best (the smallest over rings of the median step across the ring), so
 that a few strong edges (a glint's, the plate's rim against its post) do not outvote a whole
 plate whose rings dust has dimmed."""
+
+DEFAULT_CANDIDATE_RATIO = 0.5
+"""The choice among candidates (:data:`DEFAULT_CANDIDATES`) is made only when the integer map's
+best separated runner-up scores at least this share of its highest peak: a clear peak is
+taken as it is, and most detections skip the step's cost. On the challenge sets of
+``benchmarks/fit_acceptance.py`` (seeds 4100-4103) the detectable plates found within
+tolerance were, always weighing / gated at 0.5 / 0.6 / 0.7 / 0.8 / highest peak only:
+1564 / 1565 / 1562 / 1558 / 1554 / 1536 of 1624; at 0.5 the step runs on 12-20 % of the
+detections."""
 
 
 def resolve_window(window_px: int | None, resolution: Resolution) -> int:
@@ -342,6 +355,7 @@ def detect_fiducial(
     separation_px: float | None = None,
     clip_quantile: float | None = DEFAULT_CLIP_QUANTILE,
     n_candidates: int = DEFAULT_CANDIDATES,
+    candidate_ratio: float = DEFAULT_CANDIDATE_RATIO,
 ) -> Detection:
     """Find a fiducial near its predicted position (KVRes section 2, eq. 3).
 
@@ -367,6 +381,10 @@ def detect_fiducial(
     n_candidates : int
         Local maxima of the integer map the peak is chosen from, by ring support
         (default :data:`DEFAULT_CANDIDATES`; 1 takes the highest).
+    candidate_ratio : float
+        The choice among candidates is made only when the best local maximum more than
+        ``separation_px`` from the highest scores at least this share of it (default
+        :data:`DEFAULT_CANDIDATE_RATIO`; 0 makes it always, 1 only on a tie).
 
     Returns
     -------
@@ -393,6 +411,8 @@ def detect_fiducial(
         raise ValueError(f"clip_quantile must be in [0.5, 1] or None, got {clip_quantile!r}")
     if isinstance(n_candidates, bool) or not isinstance(n_candidates, int) or n_candidates < 1:
         raise ValueError(f"n_candidates must be a positive integer, got {n_candidates!r}")
+    if not 0.0 <= candidate_ratio <= 1.0:
+        raise ValueError(f"candidate_ratio must be in [0, 1], got {candidate_ratio!r}")
     if not template.ok:
         return _failed(template, template.reason, edge_offset_px)
 
@@ -426,8 +446,21 @@ def detect_fiducial(
         scores[np.isneginf(raw)] = np.nan
     j, i = divmod(int(raw.argmax()), window_px)
     maxima = _local_maxima(raw, inside)
-    if n_candidates > 1 and 0 < j < window_px - 1 and 0 < i < window_px - 1:
-        j, i = _choose_peak(raw, maxima, coarse, points, template, n_candidates)
+    if separation_px is None:
+        separation_px = max(2.0, 0.5 * min(template.ring_radius_px.tolist()))
+    best_raw = _second_peak(raw, maxima, j, i, separation_px)
+    top = float(raw[j, i])
+    if (
+        n_candidates > 1
+        and 0 < j < window_px - 1
+        and 0 < i < window_px - 1
+        and top > 0.0
+        and (candidate_ratio == 0.0 or best_raw >= candidate_ratio * top)
+    ):
+        chosen = _choose_peak(raw, maxima, coarse, points, template, n_candidates)
+        if chosen != (j, i):
+            j, i = chosen
+            best_raw = _second_peak(raw, maxima, j, i, separation_px)
     shift_x, shift_y = float(i - half), float(j - half)
 
     fine = fine_map(img, points, coarse, half, (shift_x, shift_y), steps)
@@ -449,9 +482,6 @@ def detect_fiducial(
     )
     sharpness = curvature / peak if peak > 0.0 else math.nan
 
-    if separation_px is None:
-        separation_px = max(2.0, 0.5 * min(template.ring_radius_px.tolist()))
-    best_raw = _second_peak(raw, maxima, j, i, separation_px)
     second = best_raw * scale if best_raw > -math.inf else math.nan
     ratio = (max(second, 0.0) if math.isfinite(second) else 0.0) / peak if peak > 0.0 else math.nan
 

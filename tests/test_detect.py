@@ -11,6 +11,7 @@ import pytest
 import kvres_core.detect as detect_module
 import kvres_core.score_maps as score_maps_module
 from kvres_core.detect import (
+    DEFAULT_CANDIDATE_RATIO,
     detect_fiducial,
     detect_fiducials,
     edge_points,
@@ -324,9 +325,48 @@ def test_clipping_and_ring_support_resist_a_glint() -> None:
     assert np.all(np.array(robust) < np.array(plain))
 
 
+def ghost_scene(seed: int, *, gain: float = 1.6, dx_px: int = 12):
+    """A plate and, ``dx_px`` to its right, a copy ``gain`` times as contrasted with its inner
+    ring missing: a few strong edges that outscore the whole plate."""
+    rng, T, T_predicted = scene(seed)
+    image = render(CAMERA, [PLATE], T, rng=rng).astype(np.float64)
+    truth = true_centre_uv(CAMERA, PLATE, T)
+    template = build_template(PLATE, T_predicted, CAMERA)
+    yy, xx = np.mgrid[0 : image.shape[0], 0 : image.shape[1]]
+    outside = np.hypot(xx - truth[0] - dx_px, yy - truth[1]) > np.min(template.ring_radius_px) + 1.5
+    ghost = (np.roll(image, dx_px, axis=1) - np.median(image)) * outside
+    return add_noise(image + gain * ghost, rng), template, truth
+
+
+def test_candidates_are_weighed_only_when_the_runner_up_is_close() -> None:
+    # Measured on seeds 700-707 (four run here): the copy is the highest peak (the highest alone is 12 px off)
+    # and its runner-up, the plate, scores 0.8-0.94 of it; ring support finds the plate.
+    for seed in range(700, 704):
+        image, template, truth = ghost_scene(seed)
+        highest = detect_fiducial(image, template, n_candidates=1)
+        assert np.linalg.norm(highest.detected_uv - truth) > 10.0
+        assert highest.second_peak_ratio >= DEFAULT_CANDIDATE_RATIO
+        found = detect_fiducial(image, template)
+        assert np.linalg.norm(found.detected_uv - truth) < 0.3
+        # a gate above the runner-up's share takes the highest peak as it is
+        gated = detect_fiducial(image, template, candidate_ratio=1.0)
+        np.testing.assert_array_equal(gated.detected_uv, highest.detected_uv)
+    # A clear peak (runner-up well under the gate): the same as the highest alone.
+    rng, T, T_predicted = scene(3)
+    image = add_noise(render(CAMERA, [PLATE], T, rng=rng), rng)
+    template = build_template(PLATE, T_predicted, CAMERA)
+    found = detect_fiducial(image, template)
+    assert found.second_peak_ratio < DEFAULT_CANDIDATE_RATIO
+    np.testing.assert_array_equal(
+        found.detected_uv, detect_fiducial(image, template, n_candidates=1).detected_uv
+    )
+
+
 @pytest.mark.parametrize(
     ("options", "message"),
     [
+        ({"candidate_ratio": -0.1}, "candidate_ratio"),
+        ({"candidate_ratio": 1.5}, "candidate_ratio"),
         ({"clip_quantile": 0.2}, "clip_quantile"),
         ({"clip_quantile": 1.5}, "clip_quantile"),
         ({"n_candidates": 0}, "n_candidates"),

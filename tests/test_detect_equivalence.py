@@ -3,8 +3,9 @@
 ``reference_detect`` below follows KVRes section 2 with no speed tricks: the image clipped at
 the 98th percentile of the searched pixels (``np.percentile``, ``method="lower"``), every score
 by direct bilinear sampling (:func:`kvres_core.detect.score_shifts`), the contrast by
-``np.percentile``, the local maxima by ``scipy.ndimage.maximum_filter``, the peak among the
-five highest by the median step of each ring (direct sampling), the paraboloid by
+``np.percentile``, the local maxima by ``scipy.ndimage.maximum_filter``, the peak the highest
+unless the best local maximum apart from it scores at least half as much, then among the five
+highest by the median step of each ring (direct sampling), the paraboloid by
 ``np.linalg.lstsq``. A future speed-up of :func:`kvres_core.detect.detect_fiducial` must keep
 agreeing with it on these plates: the integer map to the float32 rounding of its correlation
 (1e-6 of a point's full-contrast score), everything derived from the 0.1 px map to 1e-9.
@@ -31,6 +32,7 @@ from tests.fiducial_scenes import (
     plate_pose,
     render,
 )
+from tests.test_detect import ghost_scene
 
 CAMERA = hazcam()
 PLATE = mbcp()
@@ -72,21 +74,34 @@ def reference_detect(image: np.ndarray, template: Template, *, window_px: int) -
     filled = np.where(valid, coarse, -np.inf)
     local = filled == ndimage.maximum_filter(filled, size=3, mode="nearest")
     local[[0, -1], :] = local[:, [0, -1]] = False  # inside the window's border
-    # The peak: of the five highest positive local maxima, the one whose rings' median steps
-    # are the highest at their lowest.
-    maxima = np.argwhere(local & valid & (filled > 0))
-    maxima = maxima[np.argsort(-filled[maxima[:, 0], maxima[:, 1]], kind="stable")][:5]
-    m = template.n_samples
-    support = []
-    for j, i in maxima:
-        values = ndimage.map_coordinates(
-            image, (points + np.array([offsets[i], offsets[j]]))[:, ::-1].T, order=1, mode="nearest"
-        )
-        steps = template.polarity * (values[:m] - values[m:])
-        support.append(
-            min(np.median(steps[template.ring_index == r]) for r in np.unique(template.ring_index))
-        )
-    j, i = maxima[int(np.argmax(support))]
+    separation = max(2.0, 0.5 * float(np.min(template.ring_radius_px)))
+    yy, xx = np.mgrid[0:window_px, 0:window_px]
+
+    def runner_up(j: int, i: int) -> float:
+        """The best local maximum more than ``separation`` from (j, i)."""
+        far = local & valid & ((xx - i) ** 2 + (yy - j) ** 2 > separation**2)
+        return float(filled[far].max()) if far.any() else -math.inf
+
+    # The peak: the highest, unless the best local maximum well apart from it scores at least
+    # half as much; then, of the five highest positive local maxima, the one whose rings'
+    # median steps are the highest at their lowest.
+    j, i = np.unravel_index(int(np.argmax(filled)), filled.shape)
+    if runner_up(j, i) >= 0.5 * filled[j, i]:
+        maxima = np.argwhere(local & valid & (filled > 0))
+        maxima = maxima[np.argsort(-filled[maxima[:, 0], maxima[:, 1]], kind="stable")][:5]
+        m = template.n_samples
+        support = []
+        for mj, mi in maxima:
+            values = ndimage.map_coordinates(
+                image,
+                (points + np.array([offsets[mi], offsets[mj]]))[:, ::-1].T,
+                order=1,
+                mode="nearest",
+            )
+            steps = template.polarity * (values[:m] - values[m:])
+            rings = np.unique(template.ring_index)
+            support.append(min(np.median(steps[template.ring_index == r]) for r in rings))
+        j, i = maxima[int(np.argmax(support))]
     integer_shift = np.array([offsets[i], offsets[j]])
 
     steps = 0.1 * np.arange(-10, 11)
@@ -106,16 +121,14 @@ def reference_detect(image: np.ndarray, template: Template, *, window_px: int) -
     shift = integer_shift + 0.1 * (np.array([fi, fj]) - 10 + offset)
     sharpness = -float(np.linalg.eigvalsh(hessian).max()) / 0.1**2 / peak
 
-    separation = max(2.0, 0.5 * float(np.min(template.ring_radius_px)))
-    yy, xx = np.mgrid[0:window_px, 0:window_px]
-    candidates = local & valid & ((xx - i) ** 2 + (yy - j) ** 2 > separation**2)
-    second = float(filled[candidates].max()) if candidates.any() else math.nan
+    second = runner_up(j, i)
+    second = second if second > -math.inf else math.nan
     return Reference(integer_shift, coarse, fine, shift, peak, sharpness, contrast, second)
 
 
 def plates() -> list[tuple[str, np.ndarray, Template]]:
-    """A few rendered plates: noise-free and noisy, 16 and 8 bit, float, half resolution, and
-    one whose window overlaps the image's edge."""
+    """A few rendered plates: noise-free and noisy, 16 and 8 bit, float, half resolution, one
+    whose window overlaps the image's edge, and one beside a brighter copy of its outer rings."""
     out = []
     for seed in range(3):
         rng = np.random.default_rng(300 + seed)
@@ -147,6 +160,8 @@ def plates() -> list[tuple[str, np.ndarray, Template]]:
     T = plate_pose(CAMERA, uv=(30.0, 500.0), distance_m=0.8, view_angle_deg=10.0, rng=rng)
     edge = build_template(PLATE, T, CAMERA)
     out.append(("window over the edge", add_noise(render(CAMERA, [PLATE], T, rng=rng), rng), edge))
+    image, template, _ = ghost_scene(700)  # the runner-up close: the candidates are weighed
+    out.append(("a brighter partial copy nearby", image, template))
     return out
 
 
