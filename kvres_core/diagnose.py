@@ -22,13 +22,28 @@ chosen among K candidates (the price of scanning). The best candidate is accepte
 F = ((RSS0 - RSS1)/q) / (RSS1/(n - p)), has p-value below alpha / M, M the number of
 (candidate, form, onset) tests of the round (Bonferroni), and (3) it lowers the squared
 image-plane (or 3D) residual of the held-out rows with the coefficients of the training fit.
-So with no effect nothing is reported, at a false-discovery rate below alpha. Candidates whose
-best fit is within ``confound_bic`` of the chosen one, or that remove at least
-``confound_fraction`` of the residual it removes, are reported with it in ``confounded_with``:
-the data cannot tell them apart (a joint-1 offset and a base rotation about z, a head
-translation and a base translation). They stay candidates of the later rounds: with the finding
-in the model, what is left of one of them may be a second cause (a joint-2 offset and a pan of
-one camera look alike, and both may have happened).
+So with no effect nothing is reported, at a false-discovery rate below alpha. A cause's form is
+the best by criterion among the admissible ones: a drift is admissible only when it beats the
+constant, a step followed by a drift only when it beats the step, by the same F-test at the
+same level alpha / M (a richer form is a hypothesis like a new cause).
+
+Systematic allowance. Both F-tests are made on the decrease net of what a systematic error of
+the measurements could fake: an error e of rms ``systematic_px`` per number (n numbers fitted,
+||e||² <= n systematic_px²) moves the projection onto the added columns by at most ||e||
+(Cauchy-Schwarz), so with noise w the decrease obeys sqrt(RSS0 - RSS1) <= ||P w|| + ||e||.
+The statistic is F on (sqrt(RSS0 - RSS1) - sqrt(n) systematic_px)² (zero if negative): with no
+effect it passes no more often than alpha / M, whatever a systematic error of that size is.
+Without it the rendered detector's centre bias (about 0.01 px rms; sqrt(n) systematic_px is
+0.13 px for 170 numbers, about what the F threshold allows noise of 0.03 px) passed for a
+camera translation in a mission with no effect; with forms chosen by the criterion alone, it
+passed for a drift after a joint's step.
+
+Confounding. Candidates whose best fit is within ``confound_bic`` of the chosen one, or that
+remove at least ``confound_fraction`` of the residual it removes, are reported with it in
+``confounded_with``: the data cannot tell them apart (a joint-1 offset and a base rotation
+about z, a head translation and a base translation). They stay candidates of the later rounds:
+with the finding in the model, what is left of one of them may be a second cause (a joint-2
+offset and a pan of one camera look alike, and both may have happened).
 
 Measure. The held-out kinematic-vision residual (3D, mm: vision minus kinematic, rover frame)
 with the nominal model and with the model extended by the findings, strongest first (each
@@ -121,6 +136,7 @@ class _Problem:
     scale: float
     min_poses: int
     forms: tuple[str, ...]
+    systematic_rss: float = 0.0  # n · systematic_px²: what a systematic error could fake
 
     def design(self, terms: Sequence[Term], rows: BoolArray) -> FloatArray:
         n_rows = int(np.sum(rows))
@@ -188,19 +204,61 @@ def _options(prob: _Problem, terms: Sequence[Term], cause: Cause) -> list[_Optio
     return out
 
 
-def _p_value(rss0: float, rss1: float, q: int, n: int, p: int) -> float:
+def _p_value(
+    rss0: float, rss1: float, q: int, n: int, p: int, *, systematic_rss: float = 0.0
+) -> float:
+    """F-test p-value of the decrease rss0 - rss1 by q added columns (p in all, n numbers),
+    net of what a systematic error of sum of squares ``systematic_rss`` could make (module docs).
+    """
     dof = n - p
+    decrease = max(rss0 - rss1, 0.0)
+    net = max(math.sqrt(decrease) - math.sqrt(max(systematic_rss, 0.0)), 0.0) ** 2
     if dof <= 0 or rss1 <= 0.0:
-        return 0.0 if rss1 < rss0 else 1.0
-    f_stat = max((rss0 - rss1) / q, 0.0) / (rss1 / dof)
+        return 0.0 if net > 0.0 else 1.0
+    f_stat = net / q / (rss1 / dof)
     return float(stats.f.sf(f_stat, q, dof))
 
 
-def _revisit_forms(prob: _Problem, terms: list[Term], *, passes: int = 2) -> list[Term]:
+#: the simpler form each richer one must beat significantly (the richer one nests it)
+_SIMPLER = {"drift": "constant", "step_drift": "step"}
+
+
+def _choose_form(prob: _Problem, options: Sequence[_Option], level: float) -> _Option:
+    """The best option by criterion among those whose form adds to its simpler one (drift to
+    the constant, step+drift to the step) more than noise and a systematic error could:
+    p-value of the added columns (:func:`_p_value`, net of the systematic allowance) below
+    ``level``. Each scanned form is at its own best onset, so the decrease compared is at most
+    the nested one at the richer form's onset (the test is conservative).
+    """
+    by_form = {o.term.form: o for o in options}
+    n = prob.n_obs()
+
+    def admissible(o: _Option) -> bool:
+        simpler = by_form.get(_SIMPLER.get(o.term.form, ""))
+        if simpler is None:
+            return True
+        p_value = _p_value(
+            simpler.fit.rss,
+            o.fit.rss,
+            o.extra - simpler.extra,
+            n,
+            o.fit.rank,
+            systematic_rss=prob.systematic_rss,
+        )
+        return p_value < level
+
+    # the simplest form present has no simpler one, so something is always admissible
+    return min((o for o in options if admissible(o)), key=lambda o: o.criterion)
+
+
+def _revisit_forms(
+    prob: _Problem, terms: list[Term], *, level: float, passes: int = 2
+) -> list[Term]:
     """Re-choose each term's form and onset with the others in the model (backfitting).
 
     A term selected before another cause was in the model may have taken a form (a drift, an
-    onset) that only imitated that cause.
+    onset) that only imitated that cause. Forms are chosen as in the selection
+    (:func:`_choose_form` at ``level``).
     """
     out = list(terms)
     for _ in range(passes):
@@ -210,7 +268,7 @@ def _revisit_forms(prob: _Problem, terms: list[Term], *, passes: int = 2) -> lis
             options = _options(prob, others, term.cause)
             if not options:
                 continue
-            best = min(options, key=lambda o: o.criterion)
+            best = _choose_form(prob, options, level)
             if best.term != term:
                 out[i] = best.term
                 changed = True
@@ -257,32 +315,37 @@ def _select(
     max_findings: int,
     confound_bic: float,
     confound_fraction: float,
-) -> tuple[list[Term], list[list[tuple[Cause, FloatArray]]], list[float]]:
+) -> tuple[list[Term], list[list[tuple[Cause, FloatArray]]], list[float], float]:
+    """Forward selection (module docs); also returns the strictest test level of its rounds."""
     terms: list[Term] = []
     confounded: list[list[tuple[Cause, FloatArray]]] = []
     p_values: list[float] = []
     n = prob.n_obs()
+    strictest = alpha
     while len(terms) < max_findings:
         current = prob.fit(terms)
         p0 = _params(terms, prob)
         crit0 = prob.criterion(current.rss, p0, 1)
         used = {t.cause for t in terms}
-        best_per_cause: list[_Option] = []
-        n_tests = 0
-        for cause in candidates:
-            if cause in used:
-                continue
-            options = _options(prob, terms, cause)
-            if not options:
-                continue
-            n_tests += sum(o.tests for o in options)
-            best_per_cause.append(min(options, key=lambda o: o.criterion))
-        if not best_per_cause:
+        per_cause = [_options(prob, terms, c) for c in candidates if c not in used]
+        per_cause = [options for options in per_cause if options]
+        if not per_cause:
             break
+        n_tests = sum(o.tests for options in per_cause for o in options)
+        level = alpha / max(n_tests, 1)
+        strictest = min(strictest, level)
+        best_per_cause = [_choose_form(prob, options, level) for options in per_cause]
         best = min(best_per_cause, key=lambda o: o.criterion)
-        p_value = _p_value(current.rss, best.fit.rss, best.extra, n, p0 + best.extra)
+        p_value = _p_value(
+            current.rss,
+            best.fit.rss,
+            best.extra,
+            n,
+            p0 + best.extra,
+            systematic_rss=prob.systematic_rss,
+        )
         better_test = prob.test_rss([*terms, best.term], best.fit) < prob.test_rss(terms, current)
-        if not (best.criterion < crit0 and p_value < alpha / max(n_tests, 1) and better_test):
+        if not (best.criterion < crit0 and p_value < level and better_test):
             break
         removed = current.rss - best.fit.rss
         group = [
@@ -297,7 +360,7 @@ def _select(
         terms.append(best.term)
         confounded.append(group)
         p_values.append(p_value)
-    return terms, confounded, p_values
+    return terms, confounded, p_values, strictest
 
 
 def _changes(
@@ -467,7 +530,8 @@ def diagnose(
         Gauss-Newton steps of the final joint fit on the full (non-linearised) prediction.
     systematic_px : float
         Root-mean-square size of the detector's systematic error (pixels, per image
-        coordinate) that the standard errors allow for, image measurements only (Notes).
+        coordinate) that the selection tests (module docs: systematic allowance) and the
+        standard errors (Notes) allow for, image measurements only.
 
     Notes
     -----
@@ -554,8 +618,9 @@ def diagnose(
         max(span, 1.0),
         min_poses,
         tuple(forms) if span > 0 else ("constant",),
+        float(np.sum(np.isfinite(residual[train_mask]))) * systematic_px**2 if d == 4 else 0.0,
     )
-    terms, confounded, p_values = _select(
+    terms, confounded, p_values, level = _select(
         prob,
         usable,
         alpha=alpha,
@@ -563,7 +628,7 @@ def diagnose(
         confound_bic=confound_bic,
         confound_fraction=confound_fraction,
     )
-    terms = _revisit_forms(prob, terms)
+    terms = _revisit_forms(prob, terms, level=level)
     terms, scans = _rescan(prob, terms)
     final = prob.fit(terms)
     coef, sigma2, r_train = _refine(prob, terms, final, world0, meas, iterations=refine_iterations)

@@ -84,7 +84,8 @@ class Finding:
     delta_rss : float
         Training residual sum of squares removed by this finding (others kept).
     p_value : float
-        F-test p-value when it was selected (before the Bonferroni factor).
+        F-test p-value when it was selected (before the Bonferroni factor; of the decrease net
+        of the systematic allowance, :mod:`kvres_core.diagnose`).
     """
 
     cause: Cause

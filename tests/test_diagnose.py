@@ -297,3 +297,47 @@ def test_standard_error_allows_for_a_systematic_detector_error() -> None:
     assert z[0.0] > 3.5 and z[0.01] < 1.5, z
     with pytest.raises(ValueError, match="systematic_px"):
         run(scene, systematic_px=-1.0)
+
+
+def _with_bias(scene: Scene, column: np.ndarray, rms_px: float) -> Scene:
+    """The scene with a systematic error of ``rms_px`` per number along ``column`` (N, 4)."""
+    meas = scene.measurements
+    uv = meas.observed() + rms_px * np.sqrt(column.size) * column / np.linalg.norm(column)
+    biased = dataclasses.replace(meas, uv_left=uv[:, :2], uv_right=uv[:, 2:])
+    return dataclasses.replace(scene, measurements=biased)
+
+
+def test_a_systematic_error_does_not_pass_for_a_drift_after_a_step() -> None:
+    # a detector error of rms 0.01 px per number shaped as a drift after the step (the worst
+    # case: the drift column with the step's part removed), on 0.02 px of noise: taken for a
+    # drift of the offset unless the selection allows for it
+    effect = parse_effect("joint_offset:joint=3,offset_rad=0.0035,onset_sol=400")
+    scene = make_scene([effect], seed=73, n_poses=60, pose_seed=1, noise_px=0.02)
+    meas = scene.measurements
+    (jac,) = cause_jacobians(scene.nominal, meas, [_cause_of(effect)]).values()
+    after = meas.sol >= 400
+    step = (jac[:, :, 0] * after[:, None]).ravel()
+    ramp = (jac[:, :, 0] * (after * (meas.sol - 400.0) / SOL_RANGE)[:, None]).ravel()
+    drift_only = ramp - step * (step @ ramp) / (step @ step)
+    scene = _with_bias(scene, drift_only.reshape(jac.shape[:2]), 0.01)
+    forms = {}
+    for systematic in (0.0, 0.01):
+        (finding,) = run(scene, systematic_px=systematic).findings
+        assert finding.cause == _cause_of(effect)
+        forms[systematic] = finding
+    assert forms[0.0].form == "step_drift", forms[0.0].form
+    assert forms[0.01].form == "step"
+    _check_found(forms[0.01], effect)
+
+
+def test_a_systematic_error_alone_gives_no_finding() -> None:
+    # no effect, a detector error of rms 0.01 px per number along a head-camera translation's
+    # columns (the worst case for that cause), on 0.02 px of noise
+    scene = make_scene([], seed=74, n_poses=60, pose_seed=3, noise_px=0.02)
+    meas = scene.measurements
+    cause = Cause("camera_translation", (("camera", "head"),))
+    (jac,) = cause_jacobians(scene.nominal, meas, [cause]).values()
+    scene = _with_bias(scene, jac @ np.array([1.0, -0.5, 0.3]), 0.01)
+    found = {s: run(scene, systematic_px=s).findings for s in (0.0, 0.01)}
+    assert found[0.0] and cause in found[0.0][0].names(), [f.cause.label for f in found[0.0]]
+    assert found[0.01] == ()
