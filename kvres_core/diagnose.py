@@ -15,35 +15,13 @@ y ≈ f(nominal) + J value (J from :func:`~kvres_core.causes.cause_jacobian`), s
 is linear least squares on the residual r = y - f(nominal) of the training rows, and the
 onset is a profile-likelihood scan (:mod:`kvres_core.changepoint`).
 
-Forward selection. With the causes found so far in the model, every remaining cause is fitted
-in every form; a form's criterion is BIC = n log(RSS/n) + p log n, plus 2 log K for an onset
-chosen among K candidates (the price of scanning). The best candidate is accepted only when
-(1) its criterion beats the current model's, (2) the F-test of its added columns,
-F = ((RSS0 - RSS1)/q) / (RSS1/(n - p)), has p-value below alpha / M, M the number of
-(candidate, form, onset) tests of the round (Bonferroni), and (3) it lowers the squared
-image-plane (or 3D) residual of the held-out rows with the coefficients of the training fit.
-So with no effect nothing is reported, at a false-discovery rate below alpha. A cause's form is
-the best by criterion among the admissible ones: a drift is admissible only when it beats the
-constant, a step followed by a drift only when it beats the step, by the same F-test at the
-same level alpha / M (a richer form is a hypothesis like a new cause).
-
-Systematic allowance. Both F-tests are made on the decrease net of what a systematic error of
-the measurements could fake: an error e of rms ``systematic_px`` per number (n numbers fitted,
-||e||² <= n systematic_px²) moves the projection onto the added columns by at most ||e||
-(Cauchy-Schwarz), so with noise w the decrease obeys sqrt(RSS0 - RSS1) <= ||P w|| + ||e||.
-The statistic is F on (sqrt(RSS0 - RSS1) - sqrt(n) systematic_px)² (zero if negative): with no
-effect it passes no more often than alpha / M, whatever a systematic error of that size is.
-Without it the rendered detector's centre bias (about 0.01 px rms; sqrt(n) systematic_px is
-0.13 px for 170 numbers, about what the F threshold allows noise of 0.03 px) passed for a
-camera translation in a mission with no effect; with forms chosen by the criterion alone, it
-passed for a drift after a joint's step.
-
-Confounding. Candidates whose best fit is within ``confound_bic`` of the chosen one, or that
-remove at least ``confound_fraction`` of the residual it removes, are reported with it in
-``confounded_with``: the data cannot tell them apart (a joint-1 offset and a base rotation
-about z, a head translation and a base translation). They stay candidates of the later rounds:
-with the finding in the model, what is left of one of them may be a second cause (a joint-2
-offset and a pan of one camera look alike, and both may have happened).
+Forward selection (:mod:`kvres_core.selection`). With the causes found so far in the model,
+every remaining cause is fitted in every form and scored by BIC; the best is accepted only
+when it beats the current model's criterion, passes an F-test at the Bonferroni level (net of
+what the detector's systematic error of rms ``systematic_px`` could fake) and lowers the
+held-out residual, so with no effect nothing is reported. A drift, or a drift after a step, is
+kept only when it beats the constant or the step by the same test. Causes the data cannot
+tell apart are reported together in ``confounded_with``.
 
 Measure. The held-out kinematic-vision residual (3D, mm: vision minus kinematic, rover frame)
 with the nominal model and with the model extended by the findings, strongest first (each
@@ -61,12 +39,9 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from scipy import stats
 
 from kvres_core.arm import ArmModel
 from kvres_core.camera import CameraModel
@@ -81,7 +56,7 @@ from kvres_core.causes import (
     residual_3d,
     world_from_models,
 )
-from kvres_core.changepoint import LinearFit, fit_linear, gate, robust_covariance, scan_onsets
+from kvres_core.changepoint import LinearFit, fit_linear, gate, robust_covariance
 from kvres_core.dataset import ModelSet
 from kvres_core.fiducials import Fiducial
 from kvres_core.findings import (
@@ -94,6 +69,7 @@ from kvres_core.findings import (
     held_out_summary,
     split_train_test,
 )
+from kvres_core.selection import Problem, n_params, rescan, revisit_forms, select
 
 __all__ = [
     "FORMS",
@@ -109,258 +85,7 @@ FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
 
-# --- fitting ----------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True, eq=False)
-class _Option:
-    """One candidate (cause, form, onset) fitted with the current terms."""
-
-    term: Term
-    fit: LinearFit
-    criterion: float
-    extra: int  # added linear parameters
-    tests: int  # hypotheses tried to pick it (onsets scanned)
-    scan_rss: FloatArray | None = None
-    scan: Any = None
-
-
-@dataclass
-class _Problem:
-    """Residuals, Jacobians and the split, shared by the selection steps."""
-
-    residual: FloatArray  # (N, D)
-    sol: FloatArray
-    train: BoolArray
-    jac: dict[Cause, FloatArray]  # scaled: parameter unit = cause step
-    scale: float
-    min_poses: int
-    forms: tuple[str, ...]
-    systematic_rss: float = 0.0  # n · systematic_px²: what a systematic error could fake
-
-    def design(self, terms: Sequence[Term], rows: BoolArray) -> FloatArray:
-        n_rows = int(np.sum(rows))
-        d = self.residual.shape[1]
-        cols = [t.columns(self.jac[t.cause][rows], self.sol[rows], self.scale) for t in terms]
-        return np.concatenate(cols, axis=2) if cols else np.zeros((n_rows, d, 0))
-
-    def n_obs(self) -> int:
-        return int(np.sum(np.isfinite(self.residual[self.train])))
-
-    def criterion(self, rss: float, params: int, tests: int) -> float:
-        n = self.n_obs()
-        penalty = params * math.log(n) + (2.0 * math.log(tests) if tests > 1 else 0.0)
-        return n * math.log(max(rss, 1e-300) / n) + penalty
-
-    def fit(self, terms: Sequence[Term]) -> LinearFit:
-        return fit_linear(self.design(terms, self.train), self.residual[self.train])
-
-    def test_rss(self, terms: Sequence[Term], fit: LinearFit) -> float:
-        test = ~self.train
-        pred = self.design(terms, test) @ fit.coef
-        r = self.residual[test] - pred
-        return float(np.nansum(r**2))
-
-
-def _params(terms: Sequence[Term], prob: _Problem) -> int:
-    return sum(
-        t.cause.size * (2 if t.form in _DRIFTING else 1) + (1 if t.form in _SCANNED else 0)
-        for t in terms
-    )
-
-
-def _options(prob: _Problem, terms: Sequence[Term], cause: Cause) -> list[_Option]:
-    tr = prob.train
-    fixed = prob.design(terms, tr)
-    jac = prob.jac[cause][tr]
-    r, sol = prob.residual[tr], prob.sol[tr]
-    base = _params(terms, prob)
-    out: list[_Option] = []
-    k = cause.size
-    for form in prob.forms:
-        extra = k * (2 if form in _DRIFTING else 1)
-        if form in _SCANNED:
-            try:
-                scan = scan_onsets(
-                    fixed,
-                    jac,
-                    r,
-                    sol,
-                    drift=form == "step_drift",
-                    scale=prob.scale,
-                    min_poses=prob.min_poses,
-                )
-            except ValueError:
-                continue
-            term = Term(cause, form, scan.onset)
-            fit = prob.fit([*terms, term])
-            tests = int(scan.onsets.size)
-            crit = prob.criterion(fit.rss, base + extra + 1, tests)
-            out.append(_Option(term, fit, crit, extra, tests, scan.rss, scan))
-        else:
-            term = Term(cause, form)
-            fit = prob.fit([*terms, term])
-            out.append(_Option(term, fit, prob.criterion(fit.rss, base + extra, 1), extra, 1))
-    return out
-
-
-def _p_value(
-    rss0: float, rss1: float, q: int, n: int, p: int, *, systematic_rss: float = 0.0
-) -> float:
-    """F-test p-value of the decrease rss0 - rss1 by q added columns (p in all, n numbers),
-    net of what a systematic error of sum of squares ``systematic_rss`` could make (module docs).
-    """
-    dof = n - p
-    decrease = max(rss0 - rss1, 0.0)
-    net = max(math.sqrt(decrease) - math.sqrt(max(systematic_rss, 0.0)), 0.0) ** 2
-    if dof <= 0 or rss1 <= 0.0:
-        return 0.0 if net > 0.0 else 1.0
-    f_stat = net / q / (rss1 / dof)
-    return float(stats.f.sf(f_stat, q, dof))
-
-
-#: the simpler form each richer one must beat significantly (the richer one nests it)
-_SIMPLER = {"drift": "constant", "step_drift": "step"}
-
-
-def _choose_form(prob: _Problem, options: Sequence[_Option], level: float) -> _Option:
-    """The best option by criterion among those whose form adds to its simpler one (drift to
-    the constant, step+drift to the step) more than noise and a systematic error could:
-    p-value of the added columns (:func:`_p_value`, net of the systematic allowance) below
-    ``level``. Each scanned form is at its own best onset, so the decrease compared is at most
-    the nested one at the richer form's onset (the test is conservative).
-    """
-    by_form = {o.term.form: o for o in options}
-    n = prob.n_obs()
-
-    def admissible(o: _Option) -> bool:
-        simpler = by_form.get(_SIMPLER.get(o.term.form, ""))
-        if simpler is None:
-            return True
-        p_value = _p_value(
-            simpler.fit.rss,
-            o.fit.rss,
-            o.extra - simpler.extra,
-            n,
-            o.fit.rank,
-            systematic_rss=prob.systematic_rss,
-        )
-        return p_value < level
-
-    # the simplest form present has no simpler one, so something is always admissible
-    return min((o for o in options if admissible(o)), key=lambda o: o.criterion)
-
-
-def _revisit_forms(
-    prob: _Problem, terms: list[Term], *, level: float, passes: int = 2
-) -> list[Term]:
-    """Re-choose each term's form and onset with the others in the model (backfitting).
-
-    A term selected before another cause was in the model may have taken a form (a drift, an
-    onset) that only imitated that cause. Forms are chosen as in the selection
-    (:func:`_choose_form` at ``level``).
-    """
-    out = list(terms)
-    for _ in range(passes):
-        changed = False
-        for i, term in enumerate(out):
-            others = out[:i] + out[i + 1 :]
-            options = _options(prob, others, term.cause)
-            if not options:
-                continue
-            best = _choose_form(prob, options, level)
-            if best.term != term:
-                out[i] = best.term
-                changed = True
-        if not changed:
-            break
-    return out
-
-
-def _rescan(prob: _Problem, terms: list[Term]) -> tuple[list[Term], dict[int, Any]]:
-    """Re-scan each step's onset with the other terms fixed (one backfitting pass)."""
-    out = list(terms)
-    scans: dict[int, Any] = {}
-    tr = prob.train
-    for i, term in enumerate(out):
-        if term.form not in _SCANNED:
-            continue
-        others = out[:i] + out[i + 1 :]
-        scan = scan_onsets(
-            prob.design(others, tr),
-            prob.jac[term.cause][tr],
-            prob.residual[tr],
-            prob.sol[tr],
-            drift=term.form == "step_drift",
-            scale=prob.scale,
-            min_poses=prob.min_poses,
-        )
-        out[i] = Term(term.cause, term.form, scan.onset)
-        scans[i] = scan
-    return out, scans
-
-
-def _coef_value(option: _Option) -> FloatArray:
-    """The value (step size) of the option's own columns, in the cause's unit."""
-    k = option.term.cause.size
-    start = option.fit.coef.size - option.extra
-    return np.asarray(option.fit.coef[start : start + k] * option.term.cause.kind.step)
-
-
-def _select(
-    prob: _Problem,
-    candidates: Sequence[Cause],
-    *,
-    alpha: float,
-    max_findings: int,
-    confound_bic: float,
-    confound_fraction: float,
-) -> tuple[list[Term], list[list[tuple[Cause, FloatArray]]], list[float], float]:
-    """Forward selection (module docs); also returns the strictest test level of its rounds."""
-    terms: list[Term] = []
-    confounded: list[list[tuple[Cause, FloatArray]]] = []
-    p_values: list[float] = []
-    n = prob.n_obs()
-    strictest = alpha
-    while len(terms) < max_findings:
-        current = prob.fit(terms)
-        p0 = _params(terms, prob)
-        crit0 = prob.criterion(current.rss, p0, 1)
-        used = {t.cause for t in terms}
-        per_cause = [_options(prob, terms, c) for c in candidates if c not in used]
-        per_cause = [options for options in per_cause if options]
-        if not per_cause:
-            break
-        n_tests = sum(o.tests for options in per_cause for o in options)
-        level = alpha / max(n_tests, 1)
-        strictest = min(strictest, level)
-        best_per_cause = [_choose_form(prob, options, level) for options in per_cause]
-        best = min(best_per_cause, key=lambda o: o.criterion)
-        p_value = _p_value(
-            current.rss,
-            best.fit.rss,
-            best.extra,
-            n,
-            p0 + best.extra,
-            systematic_rss=prob.systematic_rss,
-        )
-        better_test = prob.test_rss([*terms, best.term], best.fit) < prob.test_rss(terms, current)
-        if not (best.criterion < crit0 and p_value < level and better_test):
-            break
-        removed = current.rss - best.fit.rss
-        group = [
-            (o.term.cause, _coef_value(o))
-            for o in best_per_cause
-            if o is not best
-            and (
-                o.criterion - best.criterion < confound_bic
-                or current.rss - o.fit.rss >= confound_fraction * removed
-            )
-        ]
-        terms.append(best.term)
-        confounded.append(group)
-        p_values.append(p_value)
-    return terms, confounded, p_values, strictest
+# --- the final fit ------------------------------------------------------------------------------
 
 
 def _changes(
@@ -382,7 +107,7 @@ def _changes(
 
 
 def _refine(
-    prob: _Problem,
+    prob: Problem,
     terms: Sequence[Term],
     fit: LinearFit,
     world: World,
@@ -433,7 +158,7 @@ def _refine(
     return coef, sigma2, r[prob.train]
 
 
-def _strength_order(prob: _Problem, terms: Sequence[Term]) -> list[int]:
+def _strength_order(prob: Problem, terms: Sequence[Term]) -> list[int]:
     """Indices of ``terms``, strongest first: each the one that, added to the ones before it,
     gives the best criterion (BIC, as in the selection).
 
@@ -447,7 +172,7 @@ def _strength_order(prob: _Problem, terms: Sequence[Term]) -> list[int]:
         crit = []
         for i in left:
             subset = [terms[j] for j in [*chosen, i]]
-            crit.append(prob.criterion(prob.fit(subset).rss, _params(subset, prob), 1))
+            crit.append(prob.criterion(prob.fit(subset).rss, n_params(subset, prob), 1))
         chosen.append(left.pop(int(np.argmin(crit))))
     return chosen
 
@@ -530,7 +255,7 @@ def diagnose(
         Gauss-Newton steps of the final joint fit on the full (non-linearised) prediction.
     systematic_px : float
         Root-mean-square size of the detector's systematic error (pixels, per image
-        coordinate) that the selection tests (module docs: systematic allowance) and the
+        coordinate) that the selection tests (:mod:`kvres_core.selection`) and the
         standard errors (Notes) allow for, image measurements only.
 
     Notes
@@ -610,7 +335,7 @@ def diagnose(
     largest = max(sizes.values(), default=0.0)
     usable = [c for c in candidates if sizes[c] > 1e-6 * largest]
     span = float(np.ptp(meas.sol)) if meas.n else 0.0
-    prob = _Problem(
+    prob = Problem(
         residual,
         meas.sol,
         train_mask,
@@ -620,7 +345,7 @@ def diagnose(
         tuple(forms) if span > 0 else ("constant",),
         float(np.sum(np.isfinite(residual[train_mask]))) * systematic_px**2 if d == 4 else 0.0,
     )
-    terms, confounded, p_values, level = _select(
+    terms, confounded, p_values, level = select(
         prob,
         usable,
         alpha=alpha,
@@ -628,8 +353,8 @@ def diagnose(
         confound_bic=confound_bic,
         confound_fraction=confound_fraction,
     )
-    terms = _revisit_forms(prob, terms, level=level)
-    terms, scans = _rescan(prob, terms)
+    terms = revisit_forms(prob, terms, level=level)
+    terms, scans = rescan(prob, terms)
     final = prob.fit(terms)
     coef, sigma2, r_train = _refine(prob, terms, final, world0, meas, iterations=refine_iterations)
     # strength: the training RSS each term removes with the others kept

@@ -85,7 +85,7 @@ class Finding:
         Training residual sum of squares removed by this finding (others kept).
     p_value : float
         F-test p-value when it was selected (before the Bonferroni factor; of the decrease net
-        of the systematic allowance, :mod:`kvres_core.diagnose`).
+        of the systematic allowance, :mod:`kvres_core.selection`).
     """
 
     cause: Cause

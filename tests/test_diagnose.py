@@ -249,7 +249,15 @@ def test_bad_arguments_raise() -> None:
 
 
 def test_public_api_is_exported() -> None:
-    modules = ("diagnose", "causes", "changepoint", "findings", "measurements", "diagnose_results")
+    modules = (
+        "diagnose",
+        "selection",
+        "causes",
+        "changepoint",
+        "findings",
+        "measurements",
+        "diagnose_results",
+    )
     for module in (f"kvres_core.{m}" for m in modules):
         mod = importlib.import_module(module)
         for name in mod.__all__:
