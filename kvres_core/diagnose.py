@@ -20,8 +20,8 @@ every remaining cause is fitted in every form and scored by BIC; the best is acc
 when it beats the current model's criterion, passes an F-test at the Bonferroni level (net of
 what the detector's systematic error of rms ``systematic_px`` could fake) and lowers the
 held-out residual, so with no effect nothing is reported. A drift, or a drift after a step, is
-kept only when it beats the constant or the step by the same test. Causes the data cannot
-tell apart are reported together in ``confounded_with``.
+kept only when it beats the constant or the step by the same test (at level alpha). Causes the
+data cannot tell apart are reported together in ``confounded_with``.
 
 Measure. The held-out kinematic-vision residual (3D, mm: vision minus kinematic, rover frame)
 with the nominal model and with the model extended by the findings, strongest first (each
@@ -345,7 +345,7 @@ def diagnose(
         tuple(forms) if span > 0 else ("constant",),
         float(np.sum(np.isfinite(residual[train_mask]))) * systematic_px**2 if d == 4 else 0.0,
     )
-    terms, confounded, p_values, level = select(
+    terms, confounded, p_values = select(
         prob,
         usable,
         alpha=alpha,
@@ -353,7 +353,7 @@ def diagnose(
         confound_bic=confound_bic,
         confound_fraction=confound_fraction,
     )
-    terms = revisit_forms(prob, terms, level=level)
+    terms = revisit_forms(prob, terms, level=alpha)
     terms, scans = rescan(prob, terms)
     final = prob.fit(terms)
     coef, sigma2, r_train = _refine(prob, terms, final, world0, meas, iterations=refine_iterations)

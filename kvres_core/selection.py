@@ -16,8 +16,9 @@ F = ((RSS0 - RSS1)/q) / (RSS1/(n - p)), has p-value below alpha / M, M the numbe
 image-plane (or 3D) residual of the held-out rows with the coefficients of the training fit.
 So with no effect nothing is reported, at a false-discovery rate below alpha. A cause's form is
 the best by criterion among the admissible ones: a drift is admissible only when it beats the
-constant, a step followed by a drift only when it beats the step, by the same F-test at the
-same level alpha / M (a richer form is a hypothesis like a new cause).
+constant, a step followed by a drift only when it beats the step, by the same F-test at level
+alpha (one question about a cause already in hand, not a search among all of them: at
+alpha / M a real drift of 1.8 mrad over 900 sols, 200 poses at 0.2 px, was taken for a step).
 
 Systematic allowance. Both F-tests are made on the decrease net of what a systematic error of
 the measurements could fake: an error e of rms ``systematic_px`` per number (n numbers fitted,
@@ -193,9 +194,10 @@ _SIMPLER = {"drift": "constant", "step_drift": "step"}
 def choose_form(prob: Problem, options: Sequence[Option], level: float) -> Option:
     """The best option by criterion among those whose form adds to its simpler one (drift to
     the constant, step+drift to the step) more than noise and a systematic error could:
-    p-value of the added columns (:func:`f_test_p_value`, net of the systematic allowance) below
-    ``level``. Each scanned form is at its own best onset, so the decrease compared is at most
-    the nested one at the richer form's onset (the test is conservative).
+    p-value of the added columns (:func:`f_test_p_value`, net of the systematic allowance)
+    below ``level`` (alpha in the selection). Each scanned form is at its own best onset, so
+    the decrease compared is at most the nested one at the richer form's onset (the test is
+    conservative).
     """
     by_form = {o.term.form: o for o in options}
     n = prob.n_obs()
@@ -280,18 +282,16 @@ def select(
     max_findings: int,
     confound_bic: float,
     confound_fraction: float,
-) -> tuple[list[Term], list[list[tuple[Cause, FloatArray]]], list[float], float]:
+) -> tuple[list[Term], list[list[tuple[Cause, FloatArray]]], list[float]]:
     """Forward selection (module docs) among ``candidates``, at most ``max_findings`` of them.
 
-    Returns the terms chosen in order, each one's confounded group (cause, value), the
-    p-value of each (before the Bonferroni factor) and the strictest test level of the rounds
-    (the level at which :func:`revisit_forms` re-chooses the forms).
+    Returns the terms chosen in order, each one's confounded group (cause, value) and the
+    p-value of each (before the Bonferroni factor).
     """
     terms: list[Term] = []
     confounded: list[list[tuple[Cause, FloatArray]]] = []
     p_values: list[float] = []
     n = prob.n_obs()
-    strictest = alpha
     while len(terms) < max_findings:
         current = prob.fit(terms)
         p0 = n_params(terms, prob)
@@ -303,8 +303,7 @@ def select(
             break
         n_tests = sum(o.tests for options in per_cause for o in options)
         level = alpha / max(n_tests, 1)
-        strictest = min(strictest, level)
-        best_per_cause = [choose_form(prob, options, level) for options in per_cause]
+        best_per_cause = [choose_form(prob, options, alpha) for options in per_cause]
         best = min(best_per_cause, key=lambda o: o.criterion)
         p_value = f_test_p_value(
             current.rss,
@@ -330,4 +329,4 @@ def select(
         terms.append(best.term)
         confounded.append(group)
         p_values.append(p_value)
-    return terms, confounded, p_values, strictest
+    return terms, confounded, p_values
