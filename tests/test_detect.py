@@ -339,8 +339,9 @@ def ghost_scene(seed: int, *, gain: float = 1.6, dx_px: int = 12):
 
 
 def test_candidates_are_weighed_only_when_the_runner_up_is_close() -> None:
-    # Measured on seeds 700-707 (four run here): the copy is the highest peak (the highest alone is 12 px off)
-    # and its runner-up, the plate, scores 0.8-0.94 of it; ring support finds the plate.
+    # Measured on seeds 700-707 (four run here): the copy is the highest peak (the highest
+    # alone is 12 px off) and its runner-up, the plate, scores 0.8-0.94 of it; ring support
+    # finds the plate.
     for seed in range(700, 704):
         image, template, truth = ghost_scene(seed)
         highest = detect_fiducial(image, template, n_candidates=1)
