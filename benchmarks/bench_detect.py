@@ -63,6 +63,7 @@ from kvres_core.arm import forward_kinematics
 from kvres_core.baselines import detect_ellipse, detect_ncc
 from kvres_core.dataset import Dataset, read_dataset, read_image
 from kvres_core.detect import DEFAULT_WINDOW_PX, detect_fiducial
+from kvres_core.epipolar import epipolar_departures
 from kvres_core.metrics import (
     detection_metrics,
     is_correct,
@@ -177,6 +178,33 @@ def stage_seconds(
     return best
 
 
+def add_epipolar_departures(records: list[Record], dataset: Dataset) -> None:
+    """Each pair's departure from the epipolar field of the other poses (the metric
+    :func:`kvres_core.pipeline.process_dataset` adds), for both records of the pair, per
+    resolution: one method's records, in pose order, left then right."""
+    model_set = dataset.model_sets["atlo"]
+    for resolution in ("full", "half"):
+        pairs = [
+            (left, right)
+            for left, right in zip(records[0::2], records[1::2], strict=True)
+            if left.resolution == resolution and left.ok and right.ok
+        ]
+        for left, right in zip(records[0::2], records[1::2], strict=True):
+            for record in (left, right):
+                record.metrics.setdefault("epipolar_departure_px", math.nan)
+        if not pairs:
+            continue
+        departures = epipolar_departures(
+            *model_set.for_resolution(resolution),
+            np.array([left.detected_uv for left, _ in pairs]),
+            np.array([right.detected_uv for _, right in pairs]),
+            np.array([dataset.poses[left.pose_index].sol for left, _ in pairs], dtype=float),
+        )
+        for (left, right), departure in zip(pairs, departures, strict=True):
+            left.metrics["epipolar_departure_px"] = float(departure)
+            right.metrics["epipolar_departure_px"] = float(departure)
+
+
 def run(args: argparse.Namespace) -> dict[str, list[Record]]:
     data = Path(args.data) if args.data else Path(tempfile.mkdtemp(prefix="kvres-bench-"))
     dataset = challenge_set(data, pairs=args.pairs, seed=args.seed)
@@ -266,7 +294,8 @@ def run(args: argparse.Namespace) -> dict[str, list[Record]]:
                         metrics=metrics,
                     )
                 )
-        # The pair's ray gap, a metric every method can use.
+        # The pair's ray gap and (after the loop) its epipolar departure: metrics every method
+        # can use.
         for name in names:
             left, right = pair[name]
             gap_mm = math.nan
@@ -278,6 +307,8 @@ def run(args: argparse.Namespace) -> dict[str, list[Record]]:
             records[name].extend(pair[name])
         if (k + 1) % 25 == 0:
             print(f"  {k + 1}/{len(dataset.poses)} pairs")
+    for name in names:
+        add_epipolar_departures(records[name], dataset)
     if args.stages:
         print(
             "\ndirected edge, where the time goes (ms per image, median; template build is not "

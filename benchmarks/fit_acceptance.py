@@ -72,12 +72,26 @@ FIT_METRICS = tuple(m for m in DEFAULT_FIT_METRICS if m != "shift_px")
 prediction error (several pixels before a refit) more than the detection's quality; the
 detector already rejects a peak on the edge of its window."""
 
-FIXED_THRESHOLDS = {"ray_gap_mm": Threshold("max", 20.0)}
-"""Thresholds set, not fitted. The ray gap measures the calibration as well as the detection: a
-camera turned by 0.5 degree (the size real rovers show) moves its ray by about 10 mm at the arm's
-working range of about 1.2 m, and every detection after it would fail a fitted limit (fitted, it
-came out at 1.6 mm). Held at 20 mm, it still rejects the gross false detections of one camera
-(off by tens of pixels, a gap of tens of millimetres) while the diagnosis sees the moved camera."""
+FIXED_THRESHOLDS = {
+    "ray_gap_mm": Threshold("max", 20.0),
+    "epipolar_departure_px": Threshold("max", 0.5),
+}
+"""Thresholds set, not fitted.
+
+The ray gap measures the calibration as well as the detection: a camera turned by 0.5 degree
+(the size real rovers show) moves its ray by about 10 mm at the arm's working range of about
+1.2 m, and every detection after it would fail a fitted limit (fitted, it came out at 1.6 mm).
+Held at 20 mm, it rejects only the gross false detections of one camera (off by tens of
+pixels).
+
+The epipolar departure (:mod:`kvres_core.epipolar`) is the ray gap with the calibration's part
+taken out: the distance of the pair from the epipolar field of its neighbours in time, which
+follows a moved camera. 0.5 px is the half-resolution tolerance of a correct detection; on the
+fitting set it is above the departure of every correct pair (full: q99 0.15 px, largest 0.17;
+half: q99 0.35 px, largest 0.48) and below 18 of the 22 wrong ones.
+It is fixed rather than fitted because the metric belongs to the pair: the correct partner of
+a wrong detection shares its departure, and a fit that counts each camera's detection as one
+sample loosens it to keep those partners (fitted, it came out at 7 px)."""
 
 GUARD_QUANTILE = 0.002
 """Each threshold rejects at least this share of the correct training detections (a one-class
@@ -86,16 +100,13 @@ guard); with nine metrics, about 2 % of the correct detections at most."""
 GOAL_TYPE1 = 0.02
 """Issue 4's goal: type I at most 2 %, at each resolution."""
 
-FIT_TARGET_TYPE1 = 0.0125
-"""The type I the rule is fitted to (with 90 % confidence), below the goal because the fit
-pools both resolutions and half-resolution detections, less precise against their 0.5 px
-tolerance, give more of the false positives at the same thresholds. With the plain search
-(before the glint clipping and ring-support peak choice of :mod:`kvres_core.detect`) even 1 %
-let 3.8 % through at half resolution on the held-out set. With them, fitted to 1 % the
-held-out half resolution had 1.3 % type I and 89.3 % of its detectable plates accepted, to
-1.25 % (and 1.5 %) 1.55 % and 90.0 %, to 2 % 3.5 % and 90.3 %; full resolution 0.5 % and 94 %
-throughout. 1.25 % was chosen from those held-out figures, so they are not an independent
-check of it: tests/test_pipeline.py judges the rule on a fresh challenge set of other seeds."""
+FIT_TARGET_TYPE1 = GOAL_TYPE1
+"""The type I the rule is fitted to (with 90 % confidence): the goal itself. With the epipolar
+departure held at 0.5 px (:data:`FIXED_THRESHOLDS`) the one-class guards alone meet it on the
+fitting set (3 false of 804 accepted, a 90 % bound of 0.8 %), so the fit tightens nothing and
+the rule is its guards. Before that metric, the target had to be chosen below the goal from
+held-out figures (1.25 %: half resolution 2.58 % type I and 89.1 % accepted held out), and
+still missed it at half resolution."""
 ACCEPT_ALL = AcceptanceRule("accept-all", 1, 0.0, {})
 """Accepts every successful search: used to collect the metrics the rule is fitted on."""
 

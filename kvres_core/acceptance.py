@@ -39,6 +39,7 @@ from scipy import stats
 from kvres_core.errors import ConfigurationError
 
 __all__ = [
+    "BATCH_METRICS",
     "DEFAULT_FIT_METRICS",
     "METRIC_SENSE",
     "AcceptanceReport",
@@ -65,6 +66,7 @@ METRIC_SENSE: dict[str, Sense] = {
     "ring_balance": "min",
     "aspect_ratio": "min",
     "ray_gap_mm": "max",
+    "epipolar_departure_px": "max",
     "peak_score": "min",
     "peak_sharpness": "min",
     "second_peak_ratio": "max",
@@ -73,6 +75,10 @@ METRIC_SENSE: dict[str, Sense] = {
 }
 """Which side of its threshold a good detection lies on: ``"max"`` = the metric must not exceed
 the threshold, ``"min"`` = it must reach it."""
+
+BATCH_METRICS: tuple[str, ...] = ("epipolar_departure_px",)
+"""Metrics known only once a whole dataset is in (:mod:`kvres_core.epipolar`): a pose judged
+alone is judged by :meth:`AcceptanceRule.per_detection`, and the dataset's pass adds these."""
 
 DEFAULT_FIT_METRICS: tuple[str, ...] = tuple(m for m in METRIC_SENSE if m != "normal_offset_px")
 """The metrics :func:`fit_acceptance` uses by default: all but ``normal_offset_px``, which says
@@ -154,6 +160,16 @@ class AcceptanceRule:
         for name, threshold in self.thresholds.items():
             out = out & threshold.passes(columns[name])
         return out
+
+    def per_detection(self) -> AcceptanceRule:
+        """The rule without its thresholds on :data:`BATCH_METRICS`: the verdict that one
+        pose's detections can be given before the rest of the dataset is in."""
+        kept = {m: t for m, t in self.thresholds.items() if m not in BATCH_METRICS}
+        return AcceptanceRule(self.name, self.version, self.target_type1, kept, self.fitted_on)
+
+    def batch_thresholds(self) -> dict[str, Threshold]:
+        """The thresholds on :data:`BATCH_METRICS` (empty when the rule has none)."""
+        return {m: t for m, t in self.thresholds.items() if m in BATCH_METRICS}
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,9 @@ the view (how obliquely the plate is seen, where its normal points in the image,
 foreshortened it is), by the image (the contrast of each ring at the detected place, how much
 of it is saturated), by the score map (peak height, sharpness, the best separated runner-up,
 how far the peak moved from the prediction) and, once both images are in, by the ray gap of
-the triangulated point. :mod:`kvres_core.acceptance` turns these into an automatic verdict.
+the triangulated point, and once a whole dataset is in, by how far the pair departs from the
+epipolar field of the others (:mod:`kvres_core.epipolar`). :mod:`kvres_core.acceptance` turns
+these into an automatic verdict.
 
 Scoring a verdict needs labels: :func:`is_correct` (within a tolerance of the true centre) and,
 for simulated data, :func:`is_detectable` (whether any detector could be asked to find the
@@ -98,6 +100,10 @@ class DetectionMetrics:
         Fraction of the points read by the score whose pixels include a saturated one.
     shift_px : float
         Distance of the detection from the prediction.
+    epipolar_departure_px : float
+        How far the stereo pair sits off the epipolar field of the dataset's other poses
+        (:mod:`kvres_core.epipolar`): known only once a whole dataset is in, so NaN from
+        :func:`detection_metrics` and filled in by :func:`kvres_core.pipeline.process_dataset`.
     """
 
     ok: bool
@@ -114,6 +120,7 @@ class DetectionMetrics:
     second_peak_ratio: float
     saturated_fraction: float
     shift_px: float
+    epipolar_departure_px: float = math.nan
 
     def as_dict(self) -> dict[str, float]:
         """All metrics by name, ``ok`` as 1.0 or 0.0."""

@@ -138,8 +138,9 @@ def _row(
     if c.metrics is not None:
         values = c.metrics.as_dict()
         row.update({name: _number(values[name]) for name in METRIC_NAMES})
-    elif math.isfinite(f.ray_gap_m):
-        row["ray_gap_mm"] = 1000.0 * f.ray_gap_m
+    else:  # a measured position: the pair's own metrics only
+        row["ray_gap_mm"] = _number(1000.0 * f.ray_gap_m)
+        row["epipolar_departure_px"] = _number(f.epipolar_departure_px)
     return row
 
 

@@ -29,6 +29,7 @@ from kvres_core.pipeline import (
     DetectOptions,
     PoseResult,
     default_rule,
+    judge_dataset,
     process_dataset,
     process_pose,
     save_score_maps,
@@ -225,7 +226,8 @@ def test_default_rule_is_the_shipped_one() -> None:
     rule = default_rule()
     assert (rule.name, rule.version, rule.target_type1) == ("mbcp-v1", 1, FIT_TARGET_TYPE1)
     assert rule.thresholds and rule.fitted_on["feasible"] is True
-    assert rule.thresholds["ray_gap_mm"] == FIXED_THRESHOLDS["ray_gap_mm"]
+    for metric, threshold in FIXED_THRESHOLDS.items():
+        assert rule.thresholds[metric] == threshold, metric
     held = rule.fitted_on["held_out_by_resolution"]
     for resolution, (max_type1, min_yield) in HELD_OUT_BOUNDS.items():
         assert held[resolution]["type1"] <= max_type1, resolution
@@ -235,28 +237,22 @@ def test_default_rule_is_the_shipped_one() -> None:
     assert "default_rule" in pipeline_module.__all__
 
 
-HELD_OUT_BOUNDS = {"full": (GOAL_TYPE1, 0.90), "half": (0.04, 0.88)}
-"""Type I and detectable acceptance the shipped rule meets per resolution. Full resolution meets
-issue 4's target (type I <= 2 % with >= 90 % of detectable plates accepted). Half resolution does
-not: with the ray gap held at 20 mm (benchmarks/fit_acceptance.py, FIXED_THRESHOLDS) so that a
-moved camera stays visible, the held-out half-resolution set has 2.58 % type I and 89.1 %
-accepted; a fitted ray-gap limit (1.6 mm) met it but rejected every detection after a camera
-turn. The remaining false positives are near-ties of two peaks that no per-detection metric
-separates."""
+HELD_OUT_BOUNDS = {"full": (GOAL_TYPE1, 0.90), "half": (GOAL_TYPE1, 0.90)}
+"""Issue 4's target, which the shipped rule meets at each resolution: type I <= 2 % with >= 90 %
+of the detectable plates accepted. On benchmarks/fit_acceptance.py's held-out set: full 0.49 %
+and 94.3 %, half 1.55 % and 90.0 % (the epipolar departure, held at 0.5 px, took half
+resolution from 2.58 % and 89.1 %)."""
 
 
 @pytest.mark.slow
 def test_shipped_rule_on_a_fresh_challenge_set(tmp_path: Path) -> None:
-    """Issue 4's target on new poses: type I <= 2 % with >= 90 % of the truly visible and
-    detectable plates accepted (:func:`kvres_core.metrics.is_detectable`), met at full
-    resolution; half resolution is held to :data:`HELD_OUT_BOUNDS` (it misses the target).
+    """Issue 4's target on new poses at each resolution: type I <= 2 % with >= 90 % of the
+    truly visible and detectable plates accepted (:func:`kvres_core.metrics.is_detectable`).
 
     40 poses per resolution of seeds unlike the fitting set's (and never used to choose the
     fit's settings), nuisances at 2.5 x their usual rates (about 80 s on two loaded cores,
     most of it rendering). Measured here: full 0 false of 66 accepted and 95.6 % of 68
-    detectable plates accepted, half 2 of 64 (3.1 %) and 95.2 % of 62. On the 500 held-out
-    detections per resolution of benchmarks/fit_acceptance.py: full 0.49 % and 94.3 %, half
-    2.58 % and 89.1 %.
+    detectable plates accepted, half 0 of 60 and 93.5 % of 62.
     """
     paths = simulate_challenge(tmp_path, seed=90210, n_poses=40, rates=CHALLENGE_RATES)
     rule = default_rule()
@@ -276,6 +272,44 @@ def test_shipped_rule_on_a_fresh_challenge_set(tmp_path: Path) -> None:
         assert report.n == 80 and int(np.sum(data["detectable"])) >= 60, resolution
         assert report.type1 <= max_type1, (resolution, report)
         assert report.detectable_acceptance >= min_yield, (resolution, report)
+
+
+def test_dataset_pass_rejects_a_pair_off_the_epipolar_field(clean_full: Dataset) -> None:
+    """process_dataset measures each pair against the other poses; moving one detection 2 px
+    across its epipolar line makes that pair depart, and the rule's 0.5 px limit rejects it."""
+    rule = default_rule()
+    model_set = clean_full.model_sets["atlo"]
+    results = process_dataset(clean_full, model_set_name="atlo", rule=rule, max_workers=1)
+    pairs = [f for r in results for f in r.fiducials]
+    assert len(pairs) == 4 and all(f.ok for f in pairs)
+    for f in pairs:
+        assert f.epipolar_departure_px < 0.1, f.epipolar_departure_px
+        for camera in (f.left, f.right):
+            assert camera.metrics is not None
+            assert camera.metrics.epipolar_departure_px == f.epipolar_departure_px
+    # A pose alone has only the per-detection verdict.
+    alone = _run(clean_full, 1).fiducial("mbcp")
+    assert np.isnan(alone.left.metrics.epipolar_departure_px)  # type: ignore[union-attr]
+
+    original = results[2].fiducials[0]
+    assert original.accepted
+    off_line = np.add(original.right.detected_uv, [0.0, 2.0])
+    moved = dataclasses.replace(
+        original, right=dataclasses.replace(original.right, detected_uv=off_line)
+    )
+    shifted = list(results)
+    shifted[2] = dataclasses.replace(results[2], fiducials=(moved,))
+    judged = judge_dataset(shifted, model_set, rule)
+    bad = judged[2].fiducials[0]
+    assert bad.epipolar_departure_px > 1.5
+    assert not bad.accepted and not bad.left.accepted and not bad.right.accepted
+    assert bad.verdict == "rejected"
+    for k in (0, 1, 3):  # the others keep their verdicts
+        assert judged[k].fiducials[0].epipolar_departure_px < 0.1
+        assert judged[k].fiducials[0].accepted == results[k].fiducials[0].accepted
+    # The rule without the limit keeps the pair: only the departure rejected it.
+    loose = judge_dataset(shifted, model_set, rule.per_detection())
+    assert loose[2].fiducials[0].accepted
 
 
 def test_exported_names_exist() -> None:

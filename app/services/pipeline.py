@@ -23,9 +23,10 @@ outcome
 The built-in composition is :func:`kvres_core.pipeline.process_pose`, the same one
 ``kvres run`` uses: prediction with the arm model (with deflection), detection (or
 measurements.csv's positions), triangulation, false-positive metrics, the automatic verdict of
-the shipped acceptance rule, and the residual. This module only turns the request into its
-inputs and its result into the outcome. A pose whose images cannot be read gives
-``{"error": reason, "detections": []}``.
+the shipped acceptance rule's per-detection part, and the residual; the detect job's last step
+adds the dataset's epipolar check (:mod:`app.services.consistency`). This module only turns
+the request into its inputs and its result into the outcome. A pose whose images cannot be
+read gives ``{"error": reason, "detections": []}``.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from kvres_core.acceptance import BATCH_METRICS
 from kvres_core.arm import arm_from_dict
 from kvres_core.camera import CameraModel, parse_model
 from kvres_core.dataset import Measurement, ModelSet, Pose
@@ -133,7 +135,7 @@ def _camera_entry(entry: dict[str, Any], c: CameraResult, maps: dict[Any, Any], 
     entry[f"score_map_{side}"] = None if path is None else path.name
     if c.metrics is not None:
         for metric, value in c.metrics.as_dict().items():
-            if metric != "ok":
+            if metric != "ok" and metric not in BATCH_METRICS:  # the job's last step
                 entry["metrics"][f"{metric}_{side}"] = _finite(value)
 
 

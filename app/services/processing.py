@@ -24,6 +24,7 @@ from app.models import (
     Pose,
     Residual,
 )
+from app.services.consistency import judge_epipolar
 from kvres_core.residuals import summarize
 
 __all__ = ["finish_detect", "plan_detect", "store_detect"]
@@ -198,8 +199,10 @@ def store_detect(
 
 
 def finish_detect(session: Session, job: Job, context: JobContext) -> dict[str, Any]:
-    """Counts of the dataset's detections with the model set, and residual statistics."""
+    """The epipolar pass over the dataset (:func:`judge_epipolar`), then counts of the
+    dataset's detections with the model set, and residual statistics."""
     dataset, model_set = _targets(session, job)
+    epipolar = judge_epipolar(session=session, dataset=dataset, model_set=model_set)
     base = (
         select(Detection)
         .join(Pose, Pose.id == Detection.pose_id)
@@ -223,6 +226,7 @@ def finish_detect(session: Session, job: Job, context: JobContext) -> dict[str, 
         "detections": detections,
         "found": found,
         "residuals": len(residual_mm),
+        "epipolar": epipolar,
     }
     if residual_mm:
         result["summary"] = summarize(residual_mm, spec_mm=dataset.spec_mm)

@@ -12,7 +12,9 @@ Expected failures are values: a missing or unreadable image, or a plate predicte
 gives a :class:`PoseResult` with ``ok=False`` and a ``reason``; the rest of a batch goes on.
 :func:`process_dataset` runs every pose of a dataset through a
 :class:`concurrent.futures.Executor` (a process pool by default): each pose is independent and
-its inputs are picklable.
+its inputs are picklable. Once every pose is in, :func:`judge_dataset` measures each stereo
+pair's departure from the epipolar field of the others (:mod:`kvres_core.epipolar`) and applies
+the rule's thresholds on it: a pose processed alone has only the per-detection verdict.
 
 The automatic verdict uses the shipped rule ``kvres_core/data/acceptance/mbcp-v1.json``
 (:func:`default_rule`) unless another is given; ``benchmarks/fit_acceptance.py`` fits it.
@@ -21,6 +23,7 @@ The automatic verdict uses the shipped rule ``kvres_core/data/acceptance/mbcp-v1
 from __future__ import annotations
 
 from kvres_core.pipeline._batch import process_dataset, save_score_maps
+from kvres_core.pipeline._consistency import judge_dataset
 from kvres_core.pipeline._pose import (
     DEFAULT_RULE_NAME,
     ImageLoader,
@@ -45,6 +48,7 @@ __all__ = [
     "ImageLoader",
     "PoseResult",
     "default_rule",
+    "judge_dataset",
     "load_image",
     "process_dataset",
     "process_pose",

@@ -14,6 +14,7 @@ import numpy as np
 from kvres_core.acceptance import AcceptanceRule
 from kvres_core.dataset import Dataset, Measurement
 from kvres_core.errors import ConfigurationError
+from kvres_core.pipeline._consistency import judge_dataset
 from kvres_core.pipeline._pose import ImageLoader, default_rule, load_image, process_pose
 from kvres_core.pipeline._types import DetectOptions, PoseResult
 
@@ -88,7 +89,9 @@ def process_dataset(
     max_workers : int, optional
         For the default pool; default the machine's CPU count.
     rule, detect_options, image_loader
-        As for :func:`process_pose` (picklable when a process pool runs them).
+        As for :func:`process_pose` (picklable when a process pool runs them). Once every pose
+        is in, each stereo pair's departure from the epipolar field of the others is measured
+        and the rule's thresholds on it applied (:func:`judge_dataset`).
     progress : callable(done, total), optional
         Called in the calling process as poses finish.
 
@@ -109,13 +112,15 @@ def process_dataset(
         )
     if max_workers is not None and max_workers < 1:
         raise ValueError(f"max_workers must be at least 1, got {max_workers!r}")
+    model_set = dataset.model_sets[model_set_name]
+    acceptance = rule if rule is not None else default_rule()
     work = functools.partial(
         process_pose,
         arm=dataset.arm,
         fiducials=dataset.fiducials,
-        model_set=dataset.model_sets[model_set_name],
+        model_set=model_set,
         image_loader=image_loader,
-        rule=rule if rule is not None else default_rule(),
+        rule=acceptance,
         detect_options=detect_options,
         spec_mm=dataset.meta.spec_mm,
     )
@@ -130,7 +135,7 @@ def process_dataset(
             results[k] = work(pose, measurements=by_pose.get(pose.pose_id, []))
             if progress is not None:
                 progress(k + 1, total)
-        return [r for r in results if r is not None]
+        return judge_dataset([r for r in results if r is not None], model_set, acceptance)
     own = executor is None
     pool = _pool(max_workers) if executor is None else executor
     try:
@@ -145,4 +150,4 @@ def process_dataset(
     finally:
         if own:
             pool.shutdown(cancel_futures=True)
-    return [r for r in results if r is not None]
+    return judge_dataset([r for r in results if r is not None], model_set, acceptance)

@@ -236,7 +236,9 @@ def process_pose(
     image_loader : callable(Path) -> (H, W) ndarray
         Reads an image; its KVResError, OSError or ValueError fails the pose.
     rule : AcceptanceRule, optional
-        The automatic acceptance rule; default :func:`default_rule`.
+        The automatic acceptance rule; default :func:`default_rule`. A pose alone is judged by
+        its :meth:`~kvres_core.acceptance.AcceptanceRule.per_detection` part: the thresholds
+        on the dataset's epipolar field are applied by :func:`process_dataset`.
     detect_options : DetectOptions, optional
     spec_mm : float
         Residuals longer than this are flagged (dataset.json ``spec_mm``).
@@ -249,7 +251,7 @@ def process_pose(
     """
     started = time.perf_counter()
     options = detect_options if detect_options is not None else DetectOptions()
-    acceptance = rule if rule is not None else default_rule()
+    acceptance = (rule if rule is not None else default_rule()).per_detection()
     if pose.joint_angles.shape != (arm.n_joints,):
         raise ValueError(
             f"pose {pose.pose_id!r}: joint_angles must have shape ({arm.n_joints},) for this "

@@ -105,6 +105,9 @@ class FiducialResult:
     vision_in_rover : (3,) ndarray
         The triangulated centre (NaN when not ``ok``).
     ray_gap_m : float
+    epipolar_departure_px : float
+        How far the pair departs from the epipolar field of the dataset's other poses (set by
+        :func:`~kvres_core.pipeline.process_dataset`; NaN for a pose processed alone).
     residual_m : (3,) ndarray
         ``vision - kinematic``, rover frame (KVRes residual, eq. 1 of
         :mod:`kvres_core.residuals`).
@@ -125,6 +128,7 @@ class FiducialResult:
     normal_in_rover: FloatArray
     vision_in_rover: FloatArray = field(default_factory=lambda: _NAN3.copy())
     ray_gap_m: float = math.nan
+    epipolar_departure_px: float = math.nan
     residual_m: FloatArray = field(default_factory=lambda: _NAN3.copy())
     residual_mm: float = math.nan
     image_residual_left_px: FloatArray = field(default_factory=lambda: _NAN2.copy())

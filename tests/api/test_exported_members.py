@@ -31,6 +31,7 @@ MODULES = [
     "app.api.routes.diagnosis",
     "app.api.routes.refit",
     "app.services.catalog",
+    "app.services.consistency",
     "app.services.detections",
     "app.services.diagnosis",
     "app.services.export",
