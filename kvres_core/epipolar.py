@@ -57,6 +57,7 @@ from scipy.optimize import least_squares
 
 from kvres_core._checks import as_float_array
 from kvres_core.camera import CameraModel
+from kvres_core.stereo import closest_approach
 
 __all__ = [
     "DEFAULT_MIN_PAIRS",
@@ -130,24 +131,19 @@ def stereo_gaps(
     with np.errstate(divide="ignore", invalid="ignore"):
         d_l = d_l / np.linalg.norm(d_l, axis=-1, keepdims=True)
         d_r = d_r / np.linalg.norm(d_r, axis=-1, keepdims=True)
+        approach = closest_approach(o_l, d_l, o_r, d_r)
+        s_l, s_r, middle = approach.s_left, approach.s_right, approach.midpoint
         n = np.cross(d_l, d_r)
-        nn = np.sum(n * n, axis=-1)
-        w = o_r - o_l
-        s_l = np.sum(np.cross(w, d_r) * n, axis=-1) / nn
-        s_r = np.sum(np.cross(w, d_l) * n, axis=-1) / nn
+        n = n / np.linalg.norm(n, axis=-1, keepdims=True)
         p_l = o_l + s_l[:, None] * d_l
         p_r = o_r + s_r[:, None] * d_r
-        n = n / np.sqrt(nn)[:, None]
         gap = np.sum((p_r - p_l) * n, axis=-1)
-        middle = 0.5 * (p_l + p_r)
         uv_a, _ = left.project(middle - 0.5 * _PROBE_M * n)
         uv_b, _ = left.project(middle + 0.5 * _PROBE_M * n)
-    px_per_m = np.linalg.norm(uv_b - uv_a, axis=-1) / _PROBE_M
-    with np.errstate(divide="ignore", invalid="ignore"):
-        n0 = np.cross(w, d_l)
+        px_per_m = np.linalg.norm(uv_b - uv_a, axis=-1) / _PROBE_M
+        n0 = np.cross(o_r - o_l, d_l)
         n0 = n0 / np.linalg.norm(n0, axis=-1, keepdims=True)
-        to_point = middle - o_r
-        design = np.concatenate([n0, np.cross(to_point, n0)], axis=-1)
+        design = np.concatenate([n0, np.cross(middle - o_r, n0)], axis=-1)
     bad = ~(np.isfinite(gap) & (s_l > 0) & (s_r > 0) & np.isfinite(px_per_m))
     gap = np.where(bad, np.nan, gap)
     return StereoGaps(
