@@ -18,24 +18,12 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.models import CameraModelSet, Dataset, Detection, Pose
+from app.services.refit import core_model_set
 from kvres_core.acceptance import BATCH_METRICS, AcceptanceRule
-from kvres_core.camera import CameraModel, parse_model
 from kvres_core.epipolar import epipolar_departures
 from kvres_core.pipeline import default_rule
 
 __all__ = ["judge_epipolar"]
-
-
-def _models(model_set: CameraModelSet) -> dict[str, tuple[CameraModel, CameraModel]]:
-    texts = {(m.resolution, m.camera): m.model_text for m in model_set.models}
-    out = {}
-    for resolution in ("full", "half"):
-        if (resolution, "left") in texts and (resolution, "right") in texts:
-            out[resolution] = (
-                parse_model(texts[(resolution, "left")], where=f"{model_set.name} left"),
-                parse_model(texts[(resolution, "right")], where=f"{model_set.name} right"),
-            )
-    return out
 
 
 def _side_accepted(metrics: dict[str, Any], side: str, rule: AcceptanceRule) -> bool:
@@ -72,7 +60,7 @@ def judge_epipolar(
     """
     rule = rule if rule is not None else default_rule()
     per_detection = rule.per_detection()
-    models = _models(model_set)
+    models = core_model_set(model_set)
     rows = session.execute(
         select(Detection, Pose.sol, Pose.resolution)
         .join(Pose, Pose.id == Detection.pose_id)
@@ -84,10 +72,9 @@ def judge_epipolar(
         .order_by(Pose.sol, Pose.id, Detection.fiducial)
     ).all()
     pairs = rejected = 0
-    for resolution, (left, right) in models.items():
+    for resolution in sorted({res for _, _, res in rows}):
         group = [(d, sol) for d, sol, res in rows if res == resolution]
-        if not group:
-            continue
+        left, right = models.for_resolution(resolution)
         uv = {
             side: np.array(
                 [
