@@ -18,8 +18,9 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from app.diagnose import report_section
-from app.progress import progress_bar
+from app.progress import progress_bar, stage
 from app.refit import refit_section
+from app.report_text import run_summary
 from kvres_core.dataset import Dataset, read_dataset
 from kvres_core.errors import ConfigurationError
 from kvres_core.pipeline import PoseResult, process_dataset
@@ -136,19 +137,15 @@ def run_dataset(
     write_export(dataset, results_by_set[primary], out / "export")
     # refit and diagnosis sections join here, computed on results_by_set[primary].
     sections: dict[str, Any] = {}
-    refit = refit_section(dataset, results_by_set[primary], model_set=primary, out_dir=out)
+    with stage(f"refit {primary}"):
+        refit = refit_section(dataset, results_by_set[primary], model_set=primary, out_dir=out)
     if refit is not None:
         sections["refit"] = refit
-    sections["diagnosis"] = report_section(dataset, results_by_set[primary], model_set=primary)
+    with stage(f"diagnose {primary}"):
+        sections["diagnosis"] = report_section(dataset, results_by_set[primary], model_set=primary)
     report = build_report(dataset, results_by_set, sections=sections)
     write_report(report, out / "report.json")
     if stdout is not None:
-        summary = report["model_sets"][primary]
-        mean = summary["mean_mm"]
-        stdout.write(
-            f"{report['poses']} poses; model set {primary}: {summary['detected']} detected, "
-            f"{summary['accepted']} accepted, mean residual "
-            f"{'n/a' if mean is None else f'{mean:.2f} mm'}; wrote {out / 'report.json'} "
-            f"and {out / 'export'}\n"
-        )
+        written = [str(out / "report.json"), str(out / "export")]
+        stdout.write(run_summary(report, spec_mm=dataset.meta.spec_mm, written=written))
     return report

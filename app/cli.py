@@ -10,7 +10,10 @@ import argparse
 import logging
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
 
+from app.cli_options import add_output_options
 from kvres_core import __version__
 from kvres_core.errors import KVResError
 
@@ -29,6 +32,7 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from app.progress import progress_bar
+    from app.report_text import effect_lines
     from kvres_core.sim import simulate
 
     with progress_bar(f"simulate {args.scenario}") as progress:
@@ -45,12 +49,40 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             with_landing_shift=not args.no_landing_shift,
             progress=progress,
         )
-    effects = ", ".join(e.cause for e in result.effects) or "none"
-    sys.stdout.write(
-        f"wrote {result.n_poses} poses to {result.path} in {result.total_seconds:.1f} s "
-        f"(hidden effects: {effects}; the truth is in truth.json)\n"
-    )
+    if args.quiet:
+        return 0
+    out = sys.stdout
+    out.write(f"wrote {result.n_poses} poses to {result.path} in {result.total_seconds:.1f} s\n")
+    if not result.effects:
+        out.write("hidden effects: none (the truth is in truth.json)\n")
+        return 0
+    out.write("hidden effects (the truth is in truth.json; the analysis never reads it):\n")
+    for line in effect_lines([_effect_dict(e) for e in result.effects]):
+        out.write(line + "\n")
+    landing = args.scenario == "mission" and not args.no_landing_shift
+    if landing:
+        out.write(
+            " 1 is the post-landing shift of the right camera that the atlo models do not "
+            "know (as on the real rovers); --no-landing-shift leaves it out\n"
+        )
     return 0
+
+
+def _effect_dict(effect: Any) -> dict[str, Any]:
+    kind = effect.kind
+    value: float | list[float] = (
+        effect.estimate[0] if kind.size == 1 else [float(x) for x in effect.estimate]
+    )
+    drift = effect.drift_per_sol
+    return {
+        "cause": effect.cause,
+        "params": dict(effect.params),
+        "estimate": {kind.estimate: value},
+        "onset_sol": effect.onset_sol,
+        "drift_per_sol": None
+        if drift is None
+        else (drift[0] if kind.size == 1 else [float(x) for x in drift]),
+    }
 
 
 def _cmd_detect(args: argparse.Namespace) -> int:
@@ -61,7 +93,7 @@ def _cmd_detect(args: argparse.Namespace) -> int:
         model_set=args.model_set,
         out=args.out,
         workers=args.workers,
-        stdout=sys.stdout,
+        stdout=None if args.quiet else sys.stdout,
     )
 
 
@@ -69,22 +101,43 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from app.batch import run_dataset
 
     run_dataset(
-        args.dataset, args.out, model_set=args.model_set, workers=args.workers, stdout=sys.stdout
+        args.dataset,
+        args.out,
+        model_set=args.model_set,
+        workers=args.workers,
+        stdout=None if args.quiet or args.json else sys.stdout,
     )
+    if args.json:
+        sys.stdout.write(Path(args.out, "report.json").read_text(encoding="utf-8"))
     return 0
 
 
 def _cmd_diagnose(args: argparse.Namespace) -> int:
-    from app.diagnose import diagnose_dataset
+    from app.diagnose import diagnose_dataset, diagnosis_folder
 
     diagnose_dataset(
         args.dataset,
         model_set=args.model_set,
         out=args.out,
         workers=args.workers,
-        stdout=sys.stdout,
+        stdout=None if args.quiet or args.json else sys.stdout,
     )
+    if args.json:
+        folder = diagnosis_folder(args.dataset, args.out)
+        sys.stdout.write((folder / "diagnosis.json").read_text(encoding="utf-8"))
     return 0
+
+
+def _cmd_ingest(args: argparse.Namespace) -> int:
+    from app.ingest_cli import ingest_folder
+
+    return ingest_folder(
+        args.folder,
+        name=args.name,
+        arm=args.arm,
+        stdout=None if args.quiet else sys.stdout,
+        as_json=args.json,
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -101,7 +154,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "inspect",
-        help="read PDS3 products or labels: camera model, joint angles, arm vs flight software",
+        help="read PDS3 products or labels and Mars 2020 PDS4 labels: camera model, joint "
+        "angles, arm vs flight software",
     )
     p.add_argument("paths", nargs="+", help="label or product files, or folders of them")
     p.set_defaults(handler=_cmd_inspect)
@@ -134,6 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="mission: leave out the post-landing right-camera shift the atlo models do not know",
     )
+    add_output_options(p)
     p.set_defaults(handler=_cmd_simulate)
 
     p = sub.add_parser(
@@ -143,6 +198,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model-set", default=None, help="camera model set (default: atlo or first)")
     p.add_argument("--out", default=None, help="writes OUT.csv and OUT.json")
     p.add_argument("--workers", type=int, default=None, help="processes (default: CPU count)")
+    add_output_options(p)
     p.set_defaults(handler=_cmd_detect)
 
     p = sub.add_parser(
@@ -153,6 +209,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="folder for report.json and export/")
     p.add_argument("--model-set", default=None, help="primary model set (default: atlo or first)")
     p.add_argument("--workers", type=int, default=None, help="processes (default: CPU count)")
+    add_output_options(p, json_help="print report.json on stdout instead of the summary")
     p.set_defaults(handler=_cmd_run)
 
     p = sub.add_parser(
@@ -163,25 +220,47 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model-set", default=None, help="model set (default: atlo or first)")
     p.add_argument("--out", default=None, help="folder for diagnosis.json and the extended model")
     p.add_argument("--workers", type=int, default=None, help="processes (default: CPU count)")
+    add_output_options(p, json_help="print diagnosis.json on stdout instead of the summary")
     p.set_defaults(handler=_cmd_diagnose)
 
-    from app.refit import add_arguments as add_refit_arguments
+    from app.refit_args import add_arguments as add_refit_arguments
 
     add_refit_arguments(sub)
+
+    p = sub.add_parser(
+        "ingest",
+        help="store a dataset folder, PDS3 products or Mars 2020 PDS4 products in the "
+        "database the web app uses (KVRES_DATABASE_URL)",
+    )
+    p.add_argument("folder", help="a v1 dataset folder, or a folder of PDS3 or PDS4 products")
+    p.add_argument("--name", default=None, help="dataset name (default: from the folder)")
+    p.add_argument(
+        "--arm",
+        default=None,
+        metavar="ARM.JSON",
+        help="the arm model (spec arm.json) for a rover KVRes ships none for (Mars 2020)",
+    )
+    add_output_options(p, json_help="print the ingest summary as JSON")
+    p.set_defaults(handler=_cmd_ingest)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    quiet = bool(getattr(args, "quiet", False))
     logging.basicConfig(
-        level=logging.DEBUG if args.verbose else logging.INFO,
+        level=logging.DEBUG if args.verbose else logging.WARNING if quiet else logging.INFO,
         format="%(levelname)s %(name)s: %(message)s",
     )
     handler: Handler | None = getattr(args, "handler", None)
     if handler is None:
         parser.print_help()
         return 2
+    if quiet:
+        from app.progress import set_quiet
+
+        set_quiet(True)
     try:
         return handler(args)
     except KVResError as exc:

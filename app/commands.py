@@ -11,10 +11,6 @@ import logging
 import sys
 from typing import TextIO
 
-from app.core.config import get_settings
-from app.core.db import make_engine, make_session_factory, session_scope, upgrade_database
-from app.core.errors import AppError
-
 __all__ = ["add_arguments", "cmd_db", "cmd_demo", "cmd_serve", "cmd_user"]
 
 log = logging.getLogger("kvres")
@@ -54,8 +50,13 @@ def add_arguments(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
     p.set_defaults(handler=cmd_user)
 
 
+# The handlers import what they use, so that ``kvres --help`` starts quickly.
+
+
 def cmd_serve(args: argparse.Namespace) -> int:
     import uvicorn
+
+    from app.core.config import get_settings
 
     settings = get_settings()
     log.info("data folder %s", settings.data_dir.resolve())
@@ -67,6 +68,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     import uvicorn
 
+    from app.core.config import get_settings
     from app.demo import DEMO_ACCOUNTS, seed_demo, start_follow_up
 
     settings = get_settings()
@@ -86,6 +88,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def cmd_db(args: argparse.Namespace) -> int:
+    from app.core.config import get_settings
+    from app.core.db import upgrade_database
+
     url = get_settings().resolved_database_url
     upgrade_database(url)
     log.info("database at the latest schema: %s", url)
@@ -102,6 +107,9 @@ def _read_password(from_stdin: bool, stdin: TextIO) -> str:
 
 
 def cmd_user(args: argparse.Namespace, *, stdin: TextIO | None = None) -> int:
+    from app.core.config import get_settings
+    from app.core.db import make_engine, make_session_factory, session_scope, upgrade_database
+    from app.core.errors import AppError
     from app.services.users import create_user
 
     url = get_settings().resolved_database_url

@@ -16,13 +16,14 @@ from __future__ import annotations
 
 import json
 import logging
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
 import numpy as np
 
-from app.progress import progress_bar
+from app.progress import progress_bar, stage
+from app.report_text import diagnosis_lines
 from kvres_core.dataset import Dataset, read_dataset
 from kvres_core.diagnose_results import (
     DatasetDiagnosis,
@@ -32,11 +33,10 @@ from kvres_core.diagnose_results import (
     structure_data,
 )
 from kvres_core.errors import ConfigurationError
-from kvres_core.findings import Finding
 from kvres_core.pipeline import PoseResult, process_dataset
 from kvres_core.report import primary_model_set
 
-__all__ = ["diagnose_dataset", "format_diagnosis", "format_finding", "report_section"]
+__all__ = ["diagnose_dataset", "diagnosis_folder", "format_diagnosis", "report_section"]
 
 log = logging.getLogger("kvres.diagnose")
 
@@ -48,77 +48,29 @@ def report_section(
     return diagnosis_section(diagnose_results(dataset, results, model_set=model_set))
 
 
-def _value(value: float | list[float] | None, digits: int = 3) -> str:
-    if value is None:
-        return "none"
-    if isinstance(value, list):
-        return "[" + ", ".join(f"{v:.{digits}g}" for v in value) + "]"
-    return f"{value:.{digits}g}"
-
-
-def _params(params: Mapping[str, Any]) -> str:
-    return ", ".join(f"{k}={v}" for k, v in sorted(params.items()))
-
-
-def format_finding(rank: int, finding: Finding) -> str:
-    """One finding as printed lines: cause, estimate ± stderr, onset, drift, gain, group."""
-    d = finding.to_dict()
-    (key,) = d["estimate"]
-    est, se = d["estimate"][key], d["stderr"][key]
-    lines = [
-        f"{rank}. {d['cause']}({_params(d['params'])}): {key} = {_value(est)} ± {_value(se, 2)}"
-    ]
-    onset = d["onset_sol"]
-    span = d["onset_sol_range"]
-    timing = "present throughout" if onset is None else f"onset sol {onset}"
-    if onset is not None and span is not None:
-        timing += f" (95 % range {span[0]}-{span[1]})"
-    drift = d["drift_per_sol"]
-    if drift is not None:
-        timing += f"; drift {key} per sol = {_value(drift)} ± {_value(d['drift_stderr'], 2)}"
-    lines.append(f"   {timing}")
-    after, gain = d["test_mean_mm_after"], d["gain"]
-    lines.append(
-        f"   held-out mean residual after: {_value(after)} mm, gain {_value(gain, 2)}"
-        f" (p = {_value(d['p_value'], 2)})"
-    )
-    for other in d["confounded_with"]:
-        (okey,) = other["estimate"]
-        lines.append(
-            f"   confounded with {other['cause']}({_params(other['params'])}): "
-            f"{okey} = {_value(other['estimate'][okey])}"
-        )
-    return "\n".join(lines)
-
-
 def format_diagnosis(result: DatasetDiagnosis) -> str:
-    """The diagnosis as printed by ``kvres diagnose``."""
+    """The diagnosis as printed by ``kvres diagnose`` (:mod:`app.report_text`)."""
     d = result.diagnosis
     meas = result.measurements
     n = 0 if meas is None else meas.n
     n_train = int(np.sum(d.train))
     lines = [
         f"model set {d.model_set}: {n} accepted detections "
-        f"({n_train} for training, {n - n_train} held out)"
+        f"({n_train} for training, {n - n_train} held out)",
+        *diagnosis_lines(diagnosis_section(result)),
     ]
-    if not d.ok:
-        lines.append(f"no diagnosis: {d.reason}")
-        return "\n".join(lines)
-    b = d.baseline
-    lines.append(
-        f"nominal model: training RMS {_value(b.get('train_rms_px'))} px, held-out RMS "
-        f"{_value(b.get('test_rms_px'))} px, held-out mean residual "
-        f"{_value(b.get('test_mean_mm'))} mm"
-    )
-    if not d.findings:
-        lines.append("no finding: nothing beyond noise")
-    for i, finding in enumerate(d.findings, start=1):
-        lines.append(format_finding(i, finding))
     return "\n".join(lines)
 
 
 def _write_json(path: Path, document: Any) -> None:
     path.write_text(json.dumps(document, indent=1, allow_nan=False) + "\n", encoding="utf-8")
+
+
+def diagnosis_folder(dataset_path: str | Path, out: str | Path | None) -> Path:
+    """Where ``kvres diagnose`` writes: ``out``, else ``DATASETNAME-diagnosis`` here."""
+    if out is not None:
+        return Path(out)
+    return Path(f"{Path(dataset_path).resolve().name}-diagnosis")
 
 
 def diagnose_dataset(
@@ -144,8 +96,9 @@ def diagnose_dataset(
         results = process_dataset(
             dataset, model_set_name=name, max_workers=workers, progress=progress
         )
-    result = diagnose_results(dataset, results, model_set=name)
-    folder = Path(out) if out is not None else Path(f"{path.resolve().name}-diagnosis")
+    with stage(f"diagnose {name}"):
+        result = diagnose_results(dataset, results, model_set=name)
+    folder = diagnosis_folder(path, out)
     folder.mkdir(parents=True, exist_ok=True)
     _write_json(folder / "diagnosis.json", diagnosis_section(result))
     _write_json(folder / "structure.json", structure_data(result))

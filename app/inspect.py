@@ -1,8 +1,11 @@
-"""``kvres inspect``: what KVRes reads from real PDS3 products and labels.
+"""``kvres inspect``: what KVRes reads from real PDS3 products and labels, and PDS4 labels.
 
-For each label (or product with an attached label) it prints the camera model, the arm's joint
-angles, and the tool position of the shipped arm model (rigid, and with gravity sag) against
-the one the flight software wrote into the label. It is the first thing to run on real data.
+For each PDS3 label (or product with an attached label) it prints the camera model, the arm's
+joint angles, and the tool position of the shipped arm model (rigid, and with gravity sag)
+against the one the flight software wrote into the label. For each Mars 2020 PDS4 label
+(``.xml``) it prints the camera model and its frame, both readings of the arm's joint angles,
+the temperatures, the attitude, the sol and the local times. It is the first thing to run on
+real data.
 """
 
 from __future__ import annotations
@@ -19,10 +22,11 @@ from kvres_core.articulation import ArmState, read_articulation
 from kvres_core.camera import CAHVORE, CameraModel, from_pds_label
 from kvres_core.errors import KVResError
 from kvres_core.pds import load_label, read_image
+from kvres_core.pds4 import read_pds4_image, read_pds4_label
 
 __all__ = ["ToolCheck", "inspect_products", "label_files", "tool_check"]
 
-_SUFFIXES = {".lbl", ".img"}
+_SUFFIXES = {".lbl", ".img", ".xml"}
 _ROVER_NAMES = {"mera": "Spirit", "merb": "Opportunity", "msl": "Curiosity"}
 
 
@@ -45,7 +49,8 @@ class ToolCheck:
 
 
 def label_files(paths: Iterable[str | Path]) -> list[Path]:
-    """The label and product files named, folders expanded (sorted, ``.LBL`` / ``.IMG``)."""
+    """The label and product files named, folders expanded (sorted, ``.LBL``, ``.IMG``,
+    ``.xml``)."""
     found: list[Path] = []
     for entry in map(Path, paths):
         if entry.is_dir():
@@ -95,7 +100,60 @@ def _hms(hours: float) -> str:
     return f"{seconds // 3600:02d}:{seconds // 60 % 60:02d}:{seconds % 60:02d}"
 
 
+def _describe_pds4(path: Path, out: TextIO) -> None:
+    label = read_pds4_label(path)
+    when = f"sol {label.sol}" if label.sol is not None else "sol ?"
+    if label.lmst_h is not None:
+        when += f", LMST {_hms(label.lmst_h)}"
+    if label.ltst_h is not None:
+        when += f", LTST {_hms(label.ltst_h)}"
+    out.write(f"{label.product_id}  {label.host} (PDS4)  {label.instrument_id}  {when}\n")
+    if label.camera_model is None:
+        out.write("  camera    none: the label has no geom:Camera_Model_Parameters\n")
+    else:
+        for line in _model_lines(label.camera_model):
+            out.write(line + "\n")
+        interp = label.model_interpolation
+        at = "" if interp is None else f", interpolated at {interp[0].lower()} {interp[1]:g}"
+        out.write(f"            frame {label.model_frame}{at}\n")
+    image = Path(label.source).with_name(label.image_file or "")
+    if label.image_file and image.is_file():
+        pixels = read_pds4_image(path)
+        out.write(
+            f"  image     {pixels.shape[1]}x{pixels.shape[0]} {pixels.dtype}, DN "
+            f"{int(pixels.min())}..{int(pixels.max())}, mean {float(pixels.mean()):.1f}\n"
+        )
+    elif label.image_file:
+        out.write(f"  image     {label.image_file} (not beside the label)\n")
+    for kind, angles in (
+        ("hall sensor", label.hall_angles_rad),
+        ("resolver", label.resolver_angles_rad),
+    ):
+        chosen = " (used)" if kind.startswith(label.sensor) else ""
+        text = " ".join(f"{a:+.5f}" for a in angles) or "none"
+        out.write(f"  joints    {kind} (rad){chosen}: {text}\n")
+    joints = ", ".join(f"{n.split()[0].lower()} {t:+.1f}" for n, t in label.joint_temperatures_c)
+    camera_t = label.camera_temperature_c
+    out.write(
+        f"  temp      camera {'?' if camera_t is None else f'{camera_t:+.2f}'} °C "
+        f"(temperature_c); joints °C: {joints or 'none'}\n"
+    )
+    if label.attitude_rad is not None and label.gravity_unit is not None:
+        roll, pitch = label.attitude_rad
+        out.write(
+            f"  attitude  gravity {_vec(label.gravity_unit, '{:+.4f}')}: roll "
+            f"{np.degrees(roll):+.2f}°, pitch {np.degrees(pitch):+.2f}°\n"
+        )
+    out.write(
+        f"  tool      {label.selected_instrument}: no shipped arm model for Mars 2020 "
+        "(kvres ingest FOLDER --arm arm.json)\n"
+    )
+
+
 def _describe(path: Path, out: TextIO) -> ToolCheck | None:
+    if path.suffix.lower() == ".xml":
+        _describe_pds4(path, out)
+        return None
     label = load_label(path)
     state = read_articulation(label)
     rover = _ROVER_NAMES.get(state.rover or "", "unknown rover")
@@ -143,7 +201,7 @@ def inspect_products(paths: Sequence[str], *, out: TextIO) -> int:
     """
     files = label_files(paths)
     if not files:
-        out.write("kvres inspect: no .LBL or .IMG files found\n")
+        out.write("kvres inspect: no .LBL, .IMG or .xml files found\n")
         return 1
     checks: list[ToolCheck] = []
     failed = 0

@@ -1,10 +1,11 @@
 """``kvres refit`` and the ``refit`` section of ``kvres run``: HIPS from the command line.
 
-``kvres refit DATASET --out DIR`` takes the accepted detections of a dataset (the pipeline's,
-detected with the starting model set; or a ``kvres detect`` output with ``--detections``; or
-the dataset's own measurements.csv with ``--measured``), keeps a data window (sols, data-set
-tags, resolution), refits both cameras (:func:`kvres_core.hips.refit_camera_models`) and
-writes the new model set as JPL text files, full and half resolution, with provenance:
+``kvres refit DATASET --out DIR`` (arguments: :mod:`app.refit_args`) takes the accepted
+detections of a dataset (the pipeline's, detected with the starting model set; or a
+``kvres detect`` output with ``--detections``; or the dataset's own measurements.csv with
+``--measured``), keeps a data window (sols, data-set tags, resolution), refits both cameras
+(:func:`kvres_core.hips.refit_camera_models`) and writes the new model set as JPL text files,
+full and half resolution, with provenance:
 
     DIR/left.cahvore  DIR/right.cahvore  DIR/half/left.cahvore  DIR/half/right.cahvore
     DIR/provenance.json   DIR/refit.json (fits, standard errors, warnings, the comparison)
@@ -20,12 +21,10 @@ table, marked so, is of the training rows.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import logging
 import math
-import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, TextIO
@@ -33,6 +32,8 @@ from typing import Any, TextIO
 import numpy as np
 
 from app.progress import progress_bar
+from app.refit_args import SUBSETS, WEIGHTS
+from app.report_text import refit_lines
 from kvres_core.camera.params import Subset
 from kvres_core.compare import (
     Correspondences,
@@ -60,8 +61,6 @@ from kvres_core.report import primary_model_set
 __all__ = [
     "SUBSETS",
     "WEIGHTS",
-    "add_arguments",
-    "cmd_refit",
     "comparison_lines",
     "read_detections",
     "refit_dataset",
@@ -71,8 +70,6 @@ __all__ = [
 
 log = logging.getLogger("kvres.refit")
 
-SUBSETS: tuple[Subset, ...] = ("pose", "pose+intrinsics", "all")
-WEIGHTS = ("unity", "target", "approach")
 _STATS = (
     ("count", "n", "{:d}"),
     ("mean_mm", "mean", "{:.2f}"),
@@ -368,78 +365,36 @@ def refit_dataset(
         what = "held-out" if np.any(~mask) else "training (nothing held out)"
         stdout.write(f"residual of the {what} rows ({len(test)}), mm:\n")
         stdout.write("\n".join(comparison_lines(table)) + "\n")
+        summary = _summary_lines(table, start_name, name, int(train.poses.size), what)
+        stdout.write("\n".join(summary) + "\n")
     return result
+
+
+def _summary_lines(
+    table: Mapping[str, Mapping[str, Mapping[str, Any]]],
+    start: str,
+    new: str,
+    n_train: int,
+    what: str,
+) -> list[str]:
+    before = table.get(start, {}).get("all", {})
+    after = table.get(new, {}).get("all", {})
+    section = {
+        "from_model_set": start,
+        "new_model_set": new,
+        "train": {"poses": n_train},
+        "test": {
+            "poses": before.get("count"),
+            "mean_mm_before": before.get("mean_mm"),
+            "mean_mm_after": after.get("mean_mm"),
+        },
+    }
+    lines = refit_lines(section)
+    if what != "held-out":
+        lines.append("    (nothing held out: the figures are of the training rows)")
+    return lines
 
 
 def _describe(window: Mapping[str, Any]) -> str:
     parts = [f"{k}={v}" for k, v in window.items() if v is not None]
     return "(" + (", ".join(parts) or "everything") + ")"
-
-
-# --- the command line ------------------------------------------------------------------------
-
-
-def _floats(text: str) -> list[float]:
-    try:
-        values = [float(x) for x in text.split(",")]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected X,Y,Z in metres, got {text!r}") from None
-    if len(values) != 3:
-        raise argparse.ArgumentTypeError(f"expected three numbers X,Y,Z, got {text!r}")
-    return values
-
-
-def cmd_refit(args: argparse.Namespace) -> int:
-    """The handler of ``kvres refit``."""
-    refit_dataset(
-        args.dataset,
-        args.out,
-        model_set=args.model_set,
-        subset=args.subset,
-        sol_min=args.sol_min,
-        sol_max=args.sol_max,
-        data_sets=args.data_set or None,
-        resolution=args.resolution,
-        loss=args.loss,
-        weights=args.weights,
-        target_m=args.target,
-        name=args.name,
-        detections=args.detections,
-        measured=args.measured,
-        workers=args.workers,
-        stdout=sys.stdout,
-    )
-    return 0
-
-
-def add_arguments(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """Add the ``refit`` subcommand to the ``kvres`` parser."""
-    p = sub.add_parser(
-        "refit",
-        help="refit camera models from curated detections (HIPS); writes JPL model files",
-    )
-    p.add_argument("dataset", help="dataset folder (format v1)")
-    p.add_argument("--out", required=True, help="folder for the new model set's files")
-    p.add_argument("--model-set", default=None, help="model set to start from (atlo or first)")
-    p.add_argument("--subset", choices=SUBSETS, default="pose+intrinsics", help="free parameters")
-    p.add_argument("--sol-min", type=int, default=None, help="first sol of the data window")
-    p.add_argument("--sol-max", type=int, default=None, help="last sol of the data window")
-    p.add_argument(
-        "--data-set", action="append", default=[], metavar="TAG", help="data-set tag (repeatable)"
-    )
-    p.add_argument("--resolution", choices=["full", "half"], default=None)
-    p.add_argument("--loss", choices=["linear", "soft_l1", "huber"], default="linear")
-    p.add_argument("--weights", choices=WEIGHTS, default="unity")
-    p.add_argument(
-        "--target", type=_floats, default=None, metavar="X,Y,Z", help="metres, for --weights target"
-    )
-    p.add_argument("--name", default="hips", help="name of the new model set (hips)")
-    source = p.add_mutually_exclusive_group()
-    source.add_argument(
-        "--detections", default=None, metavar="FILE", help="a kvres detect output (.json/.csv)"
-    )
-    source.add_argument(
-        "--measured", action="store_true", help="use the dataset's measurements.csv as it is"
-    )
-    p.add_argument("--workers", type=int, default=None, help="processes (default: CPU count)")
-    p.set_defaults(handler=cmd_refit)

@@ -24,6 +24,7 @@ import numpy.typing as npt
 
 from kvres_core.dataset import read_image as read_png
 from kvres_core.pds import read_image as read_pds
+from kvres_core.pds4 import read_pds4_image
 
 __all__ = ["display_png", "heatmap_png", "read_camera_image", "stretch_to_8bit"]
 
@@ -31,8 +32,11 @@ _NAN_BGR = (48, 48, 48)
 
 
 def read_camera_image(path: str | Path) -> npt.NDArray[Any]:
-    """A pose image as a (lines, samples) array: a PNG, or a PDS3 product (.IMG / .LBL)."""
+    """A pose image as a (lines, samples) array: a PNG, a PDS3 product (.IMG / .LBL), or the
+    image of a PDS4 label (.xml)."""
     text = str(path)
+    if text.lower().endswith(".xml"):
+        return np.asarray(read_pds4_image(text))
     if text.lower().endswith((".img", ".lbl")):
         return np.asarray(read_pds(text))
     return np.asarray(read_png(text))

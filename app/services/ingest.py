@@ -1,4 +1,5 @@
-"""Ingest a folder: a dataset in format v1, or a folder of PDS3 products.
+"""Ingest a folder: a dataset in format v1, a folder of PDS3 products, or of Mars 2020 PDS4
+products (:mod:`app.services.ingest_pds4`).
 
 Reading is :func:`read_folder`, a pure function of the path that runs in a job worker and
 returns plain data (an "ingest payload"); :func:`store_payload` writes that payload in one
@@ -9,7 +10,7 @@ job's log and result, and nothing is written for them.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +28,7 @@ from app.models import (
     Pose,
     Rig,
 )
+from app.services.ingest_pds4 import arm_entry, pds4_files, read_pds4_folder
 from app.services.model_sets import content_digest, store_model_set
 from kvres_core.arm import arm_to_dict, mer_arm
 from kvres_core.articulation import read_articulation
@@ -254,15 +256,28 @@ def read_pds_folder(path: Path, *, name: str | None = None) -> dict[str, Any]:
     }
 
 
-def read_folder(item: dict[str, Any]) -> dict[str, Any]:
-    """Job work function: the payload of the folder ``item["path"]`` (v1 or PDS3)."""
+def read_folder(
+    item: dict[str, Any], *, progress: Callable[[int, int], None] | None = None
+) -> dict[str, Any]:
+    """Job work function: the payload of the folder ``item["path"]`` (v1, PDS3 or PDS4).
+
+    ``item["arm"]``, optional, is the path of an arm.json to use instead of the folder's or
+    the shipped one (required to detect in Mars 2020 PDS4 products).
+    """
     path = Path(item["path"])
     if not path.is_dir():
         raise DatasetError(f"{path}: not a folder")
+    arm_path = item.get("arm")
     if (path / "dataset.json").is_file():
         payload = read_v1_folder(path)
+    elif pds4_files(path):
+        payload = read_pds4_folder(
+            path, name=item.get("name"), arm_path=arm_path, progress=progress
+        )
     else:
         payload = read_pds_folder(path, name=item.get("name"))
+    if arm_path and payload["format"] != "pds4":
+        payload["arm"] = arm_entry(arm_path)
     if item.get("name"):
         payload["name"] = item["name"]
     return payload

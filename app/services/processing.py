@@ -84,7 +84,10 @@ def plan_detect(session: Session, job: Job, context: JobContext) -> Plan:
     dataset, model_set = _targets(session, job)
     arm = session.get(ArmModel, dataset.arm_model_id) if dataset.arm_model_id else None
     if arm is None:
-        raise LookupError(f"dataset {dataset.id} has no arm model")
+        raise LookupError(
+            f"dataset {dataset.id} ({dataset.name!r}) has no arm model, so nothing can be "
+            "predicted or detected; ingest it again with one (kvres ingest FOLDER --arm arm.json)"
+        )
     poses = list(
         session.scalars(select(Pose).where(Pose.dataset_id == dataset.id).order_by(Pose.id))
     )

@@ -25,6 +25,7 @@ from kvres_core.errors import ConfigurationError, KVResError
 from kvres_core.fiducials import Fiducial
 from kvres_core.metrics import DetectionMetrics, detection_metrics
 from kvres_core.pds import read_image as read_pds
+from kvres_core.pds4 import read_pds4_image
 from kvres_core.pipeline._types import (
     CAMERAS,
     Camera,
@@ -50,7 +51,10 @@ DEFAULT_RULE_NAME = "mbcp-v1"
 
 
 def load_image(path: Path) -> npt.NDArray[Any]:
-    """Read a PNG (dataset images) or an attached-label PDS3 product (``.img``)."""
+    """Read a PNG (dataset images), an attached-label PDS3 product (``.img``) or the image of a
+    PDS4 label (``.xml``)."""
+    if Path(path).suffix.lower() == ".xml":
+        return np.asarray(read_pds4_image(path))
     if Path(path).suffix.lower() in (".img", ".lbl"):
         return np.asarray(read_pds(path))
     return np.asarray(read_png(path))
