@@ -229,10 +229,10 @@ def refit_lines(refit: Mapping[str, Any] | None) -> list[str]:
     if not refit:
         return ["refit: none (too few accepted poses on one side of the split)"]
     train, test = refit.get("train") or {}, refit.get("test") or {}
-    window = f"up to sol {train['sol_max']}" if "sol_max" in train else "the training rows"
+    window = f" up to sol {train['sol_max']}" if "sol_max" in train else ""
     return [
         f"refit {refit.get('from_model_set')} -> {refit.get('new_model_set')} on "
-        f"{train.get('poses')} poses {window}: held-out mean residual "
+        f"{train.get('poses')} training poses{window}: held-out mean residual "
         f"{_num(test.get('mean_mm_before'))} -> {_num(test.get('mean_mm_after'))} mm "
         f"over {test.get('poses')} held-out poses"
     ]
