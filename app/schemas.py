@@ -211,8 +211,14 @@ class DetectionOut(_Orm):
 
 
 class IngestIn(BaseModel):
-    path: str = Field(description="a dataset folder (format v1) or a folder of PDS3 products")
+    path: str = Field(
+        description="a dataset folder (format v1), or a folder of PDS3 or Mars 2020 PDS4 products"
+    )
     name: str | None = Field(default=None, description="dataset name; default from the folder")
+    arm: str | None = Field(
+        default=None,
+        description="path of an arm.json to use (required to detect in Mars 2020 products)",
+    )
 
 
 class DetectIn(BaseModel):

@@ -395,7 +395,11 @@ def plan_ingest(session: Session, job: Job, context: JobContext) -> Plan:
     """One item, the folder; none when a previous attempt already stored it."""
     if job.result and "dataset_id" in job.result:
         return Plan(items=[], total=1, done=1)
-    item = {"path": job.params["path"], "name": job.params.get("name")}
+    item = {
+        "path": job.params["path"],
+        "name": job.params.get("name"),
+        "arm": job.params.get("arm"),
+    }
     return Plan(items=[item], total=1, log=[f"reading {job.params['path']}"])
 
 
@@ -404,8 +408,10 @@ def store_ingest(
 ) -> StoreOutcome:
     """Write the payload; every problem becomes a warning line of the job's log."""
     summary = store_payload(session=session, payload=payload)
-    job.result = summary
+    missing = list(payload.get("missing", []))
+    job.result = {**summary, "missing": missing} if missing else summary
     lines = [f"problem: {_problem_text(p)}" for p in summary["problems"]]
+    lines.extend(f"missing: {m}" for m in missing)
     lines.append(
         f"dataset {summary['dataset']!r} (id {summary['dataset_id']}): {summary['poses']} poses, "
         f"{len(summary['model_sets'])} model sets, {len(summary['problems'])} problems"

@@ -65,14 +65,14 @@ def read_poses(
 def ingest_folder(
     session: SessionDep, admin: AdminUser, runner: RunnerDep, body: IngestIn
 ) -> JobOut:
-    """Queue an ingest job of a v1 dataset folder or a folder of PDS3 products."""
+    """Queue an ingest job of a v1 dataset folder or a folder of PDS3 or PDS4 products."""
     path = Path(body.path).expanduser()
     if not path.is_dir():
         raise AppError("bad_folder", path=body.path)
     job = create_job(
         session=session,
         kind="ingest",
-        params={"path": str(path.resolve()), "name": body.name},
+        params={"path": str(path.resolve()), "name": body.name, "arm": body.arm},
         user=admin,
         kinds=list(JOB_KINDS),
     )
