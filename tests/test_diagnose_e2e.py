@@ -150,8 +150,8 @@ def test_diagnose_prints_the_findings_and_writes_the_extended_arm(
     offset_run: tuple[Path, Path, str],
 ) -> None:
     mission, out, printed = offset_run
-    assert "1. joint_offset(joint=3): offset_rad = 0.00" in printed
-    assert "onset sol" in printed and "gain" in printed
+    assert " 1. joint_offset of joint 3: offset +3." in printed  # mrad, of 3.5 hidden
+    assert "    from sol " in printed and "    gain " in printed
     nominal = read_dataset(mission).arm
     extended = read_arm(out / "arm.json")
     shift = extended.joints[2].theta_offset_rad - nominal.joints[2].theta_offset_rad
