@@ -62,8 +62,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     landing = args.scenario == "mission" and not args.no_landing_shift
     if landing:
         out.write(
-            " 1 is the post-landing shift of the right camera that the atlo models do not "
-            "know (as on the real rovers); --no-landing-shift leaves it out\n"
+            "    (1 is the post-landing shift of the right camera that the atlo models do not "
+            "know, as on the real rovers; --no-landing-shift leaves it out)\n"
         )
     return 0
 
