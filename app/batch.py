@@ -8,7 +8,9 @@ set (default: the primary one) as ``FILE.csv`` and ``FILE.json`` (default
 writes ``DIR/report.json`` (``spec/dataset-v1.md``, "The batch report"), the detection table of
 each model set (``DIR/detections/SET.{csv,json}``) and the cleaned export ``DIR/export/`` of
 the primary model set. Later stages add their report sections in :func:`run_dataset` through
-:func:`kvres_core.report.build_report`'s ``sections``.
+:func:`kvres_core.report.build_report`'s ``sections``. It prints the report's summary
+(:func:`app.report_text.run_summary`): the model sets against the spec, the refit's before and
+after, each finding in readable units, and where the files are.
 """
 
 from __future__ import annotations

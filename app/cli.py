@@ -257,6 +257,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if handler is None:
         parser.print_help()
         return 2
+    if not args.verbose:  # the migrations' set-up chatter is for debugging
+        logging.getLogger("alembic").setLevel(logging.WARNING)
     if quiet:
         from app.progress import set_quiet
 

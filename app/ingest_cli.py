@@ -52,8 +52,9 @@ def ingest_folder(
     url = get_settings().resolved_database_url
     upgrade_database(url)
     item = {"path": str(folder), "name": name, "arm": arm}
-    with progress_bar(f"read {Path(folder).name}", unit="label") as progress:
-        payload = read_folder(item, progress=progress)
+    name_shown = Path(folder).name
+    with stage(f"read {name_shown}"), progress_bar(f"read {name_shown}", unit="label") as bar:
+        payload = read_folder(item, progress=bar)  # counted for PDS4 labels
     engine = make_engine(url)
     try:
         with stage("store"), session_scope(make_session_factory(engine)) as session:
