@@ -16,6 +16,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from app.services.model_sets import content_digest
 from kvres_core.arm_model import arm_to_dict, read_arm
 from kvres_core.camera import CameraModel, format_model, half_resolution
 from kvres_core.errors import DatasetError, KVResError
@@ -167,8 +168,6 @@ def read_pds4_folder(
     A label that cannot be read, or lacks what a pose needs, is a problem of its own file; the
     others go on. Raises DatasetError when no label could be read, or ``arm_path`` is bad.
     """
-    from app.services.model_sets import content_digest
-
     files = pds4_files(path)
     problems: list[dict[str, Any]] = []
     pairs = _read_labels(files, problems, progress)

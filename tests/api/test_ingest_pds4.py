@@ -147,3 +147,22 @@ def test_arm_with_the_wrong_number_of_joints_is_refused(
     assert err.splitlines()[-1] == (
         f"kvres ingest: {bad}: the arm model has 4 joints, the labels give 5 joint angles"
     )
+
+
+def test_a_lone_real_label_without_its_image_is_a_one_eyed_pose(
+    reference_dir: Path, tmp_path: Path
+) -> None:
+    from app.services.ingest import read_folder
+    from tests.pds4_products import real_label
+
+    folder = tmp_path / "one"
+    folder.mkdir()
+    (folder / real_label(reference_dir).name).symlink_to(real_label(reference_dir))
+    payload = read_folder({"path": str(folder)})
+    assert payload["format"] == "pds4" and payload["rig"] == "m2020"
+    (pose,) = payload["poses"]
+    assert pose["left_image"] is None and pose["right_image"] is None  # no .IMG beside it
+    assert pose["pose_key"] == "N_F_0629_0722782785_631ECM_N0301344NCAM00427_06_095J01"
+    (problem,) = payload["problems"]
+    assert problem["message"] == "only the left image; a one-eyed pose"
+    assert payload["image_size"] == [1296, 976]
