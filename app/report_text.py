@@ -221,6 +221,14 @@ def model_set_lines(
     for r in [head, *rows]:
         cells = [c.rjust(w) for c, w in zip(r[1:], widths[1:], strict=True)]
         lines.append("  ".join([r[0].ljust(widths[0]), *cells]))
+    for name, s in model_sets.items():
+        o = s.get("orientation")
+        if isinstance(o, Mapping):
+            lines.append(
+                f"{name} orientation residual over {o.get('measured')} poses: mean "
+                f"{_num(o.get('mean_deg'))}°, median {_num(o.get('median_deg'))}°, p95 "
+                f"{_num(o.get('p95_deg'))}°, {_num(o.get('frac_over_spec'), '{:.1%}')} over spec"
+            )
     return lines
 
 

@@ -253,7 +253,14 @@ def test_run_summary_of_a_hand_built_report_prints_every_section() -> None:
                       "findings": [], "unexplained": {"significant": False, "test_rms_px": 0.1,
                                                       "noise_rms_px": 0.1}},
     }  # fmt: skip
+    report["model_sets"]["atlo"]["orientation"] = {
+        "measured": 2, "mean_deg": 1.2, "median_deg": 1.0, "p95_deg": 2.9, "frac_over_spec": 0.0
+    }  # fmt: skip
     text = run_summary(report, spec_mm=10.0, written=["a", "b"])
+    assert (
+        "atlo orientation residual over 2 poses: mean 1.20°, median 1.00°, p95 2.90°, "
+        "0.0% over spec"
+    ) in text
     assert "atlo              3         2      n/a" in text
     assert "refit: none (too few accepted poses on one side of the split)" in text
     assert "    no effect found beyond noise" in text
