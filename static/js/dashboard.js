@@ -65,7 +65,10 @@
     if (job.error) return job.error.split("\n")[0];
     const r = job.result || {};
     if (job.kind === "detect" && r.summary) return `${r.found}/${r.detections} found · median ${num(r.summary.median_mm)} mm`;
-    if (job.kind === "ingest" && r.poses !== undefined) return `${r.poses} poses` + (r.problems && r.problems.length ? `, ${r.problems.length} problems` : "");
+    if (job.kind === "ingest" && r.poses !== undefined) {
+      return `${r.poses} poses` + (r.problems && r.problems.length ? `, ${r.problems.length} problems` : "")
+        + (r.missing && r.missing.length ? " · no arm model: detection needs one" : "");
+    }
     if (job.kind === "export" && r.rows !== undefined) return `${r.rows} rows`;
     if (job.kind === "refit" && r.model_set) {
       const f = r.refit || {};
@@ -110,7 +113,11 @@
   const ingest = document.getElementById("ingest-form");
   if (ingest) ingest.addEventListener("submit", async (event) => {
     event.preventDefault();
-    const body = { path: ingest.path.value.trim(), name: ingest.name.value.trim() || null };
+    const body = {
+      path: ingest.path.value.trim(),
+      name: ingest.name.value.trim() || null,
+      arm: ingest.arm.value.trim() || null,
+    };
     try { await api("/datasets/ingest", { method: "POST", body }); KV.toast(`ingest queued: ${body.path}`); ingest.reset(); loadJobs(); }
     catch (error) { KV.showError(error); }
   });
