@@ -35,3 +35,19 @@ def test_simulate_bad_effect_names_it(tmp_path: Path, capsys: pytest.CaptureFixt
     assert main(args) == 1
     err = capsys.readouterr().err
     assert "kvres simulate: effect 'joint_offset:joint=9'" in err
+
+
+def test_help_imports_neither_the_numerics_nor_the_database() -> None:
+    code = (
+        "import sys; from app.cli import build_parser; build_parser().format_help(); "
+        "print(sorted(m for m in ('numpy', 'scipy', 'sqlalchemy', 'fastapi', 'cv2', 'tqdm') "
+        "if m in sys.modules))"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=Path(__file__).resolve().parents[1],
+    )
+    assert done.stdout.strip() == "[]"
