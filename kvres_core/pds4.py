@@ -14,11 +14,13 @@ us here (it reads the label through the same parser) at the cost of a dependency
 Choices, and why:
 
 - **Joint angles**: each ARM joint is reported twice, ``JOINT n ...-HALL SENSOR`` and
-  ``JOINT n ...-RESOLVER``. ``joint_angles_rad`` are the Hall-sensor angles: the motor-side
-  count through the gearbox, the same kind of reading as the MER and MSL encoders that the
-  arm model's gravity-deflection term is built on (the deflection is added to that angle). The
-  resolver angles (output side, coarser) are kept in ``resolver_angles_rad``; pass
-  ``sensor="resolver"`` to use them instead.
+  ``JOINT n ...-RESOLVER`` (in the reference label they differ by up to 2.05 mrad, joint 3).
+  ``joint_angles_rad`` are the Hall-sensor angles, the motor controllers' own count, by analogy
+  with MER and MSL: there the kinematics use the motor-side encoders, and so do KVRes's arm
+  model and its gravity-deflection term (the deflection is added to that angle). The label does
+  not say which reading the flight software's kinematics use, so the resolver angles are kept in
+  ``resolver_angles_rad`` and ``sensor="resolver"`` uses them instead; a diagnosis of the two
+  (``joint_offset`` findings) tells which agrees with the cameras.
 - **Temperature**: ``temperature_c`` is the camera's own temperature, the one its label camera
   model was interpolated to (``geom:Interpolation`` with variable ``Temperature``; else the
   camera's ``*_CAL`` entry of ``img:Device_Temperatures``), because a camera-model effect that
