@@ -135,6 +135,7 @@ def _cmd_ingest(args: argparse.Namespace) -> int:
         args.folder,
         name=args.name,
         arm=args.arm,
+        joint_sensor=args.joint_sensor,
         stdout=None if args.quiet else sys.stdout,
         as_json=args.json,
     )
@@ -239,6 +240,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="ARM.JSON",
         help="the arm model (spec arm.json) for a rover KVRes ships none for (Mars 2020)",
+    )
+    p.add_argument(
+        "--joint-sensor",
+        choices=["hall", "resolver"],
+        default="hall",
+        help="Mars 2020: which joint angles to use (hall; both are kept with each pose)",
     )
     add_output_options(p, json_help="print the ingest summary as JSON")
     p.set_defaults(handler=_cmd_ingest)

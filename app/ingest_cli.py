@@ -41,6 +41,7 @@ def ingest_folder(
     *,
     name: str | None = None,
     arm: str | None = None,
+    joint_sensor: str = "hall",
     stdout: TextIO | None = None,
     as_json: bool = False,
 ) -> int:
@@ -51,7 +52,7 @@ def ingest_folder(
 
     url = get_settings().resolved_database_url
     upgrade_database(url)
-    item = {"path": str(folder), "name": name, "arm": arm}
+    item = {"path": str(folder), "name": name, "arm": arm, "joint_sensor": joint_sensor}
     name_shown = Path(folder).name
     with stage(f"read {name_shown}"), progress_bar(f"read {name_shown}", unit="label") as bar:
         payload = read_folder(item, progress=bar)  # counted for PDS4 labels

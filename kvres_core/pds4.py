@@ -48,6 +48,7 @@ from kvres_core.errors import LabelError
 __all__ = [
     "NS",
     "Pds4Label",
+    "Sensor",
     "is_pds4_label",
     "read_pds4_image",
     "read_pds4_label",

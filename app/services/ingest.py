@@ -272,7 +272,11 @@ def read_folder(
         payload = read_v1_folder(path)
     elif pds4_files(path):
         payload = read_pds4_folder(
-            path, name=item.get("name"), arm_path=arm_path, progress=progress
+            path,
+            name=item.get("name"),
+            arm_path=arm_path,
+            progress=progress,
+            sensor=item.get("joint_sensor") or "hall",
         )
     else:
         payload = read_pds_folder(path, name=item.get("name"))

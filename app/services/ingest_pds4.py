@@ -21,7 +21,7 @@ from kvres_core.arm_model import arm_to_dict, read_arm
 from kvres_core.camera import CameraModel, format_model, half_resolution
 from kvres_core.errors import DatasetError, KVResError
 from kvres_core.fiducials import fiducial_to_json, mbcp
-from kvres_core.pds4 import Pds4Label, is_pds4_label, read_pds4_label
+from kvres_core.pds4 import Pds4Label, Sensor, is_pds4_label, read_pds4_label
 
 __all__ = ["NO_ARM_MODEL", "arm_entry", "pds4_files", "read_pds4_folder"]
 
@@ -92,12 +92,12 @@ def _check(label: Pds4Label) -> str | None:
 
 
 def _read_labels(
-    files: list[Path], problems: list[dict[str, Any]], progress: Progress | None
+    files: list[Path], problems: list[dict[str, Any]], progress: Progress | None, sensor: Sensor
 ) -> dict[str, dict[str, Pds4Label]]:
     pairs: dict[str, dict[str, Pds4Label]] = {}
     for k, file in enumerate(files, start=1):
         try:
-            label = read_pds4_label(file)
+            label = read_pds4_label(file, sensor=sensor)
         except KVResError as exc:
             problems.append(_problem(file.name, None, str(exc)))
         else:
@@ -162,15 +162,17 @@ def read_pds4_folder(
     name: str | None = None,
     arm_path: str | Path | None = None,
     progress: Progress | None = None,
+    sensor: Sensor = "hall",
 ) -> dict[str, Any]:
     """The ingest payload of a folder of Mars 2020 PDS4 labels (module docs).
 
     A label that cannot be read, or lacks what a pose needs, is a problem of its own file; the
-    others go on. Raises DatasetError when no label could be read, or ``arm_path`` is bad.
+    others go on. ``sensor`` picks the joint angles (``hall`` or ``resolver``; both are kept).
+    Raises DatasetError when no label could be read, or ``arm_path`` is bad.
     """
     files = pds4_files(path)
     problems: list[dict[str, Any]] = []
-    pairs = _read_labels(files, problems, progress)
+    pairs = _read_labels(files, problems, progress, sensor)
     if not pairs:
         detail = f": {problems[0]['file']}: {problems[0]['message']}" if problems else ""
         raise DatasetError(f"{path}: no usable PDS4 label (.xml){detail}")

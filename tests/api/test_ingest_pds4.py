@@ -111,13 +111,18 @@ def test_kvres_ingest_pairs_the_eyes_and_says_the_arm_model_is_missing(
 def test_kvres_ingest_with_an_arm_stores_it_and_json_says_nothing_is_missing(
     admin: TestClient, cli_env: Settings, folder: Path, arm_json: Path
 ) -> None:
-    status, printed, _ = _kvres(["ingest", str(folder), "--arm", str(arm_json), "--json"])
+    args = ["ingest", str(folder), "--arm", str(arm_json), "--json", "--joint-sensor", "resolver"]
+    status, printed, _ = _kvres(args)
     assert status == 0
     summary = json.loads(printed)
     assert summary["missing"] == [] and summary["poses"] == 1 and summary["rig"] == "m2020"
     with sessions(admin)() as session:
         dataset = session.get(Dataset, summary["dataset_id"])
         assert dataset is not None and dataset.arm_model_id is not None
+        (pose,) = session.scalars(select(Pose).where(Pose.dataset_id == dataset.id))
+        assert pose.joint_angles_rad == [1.57228, -0.285633, -2.82144, 3.11019, 4.86115]
+        assert pose.extra["joint_sensor"] == "resolver"
+        assert pose.extra["hall_angles_rad"].split()[2] == "-2.81939"
 
 
 def test_api_ingest_with_an_arm_detects(admin: TestClient, folder: Path, arm_json: Path) -> None:
