@@ -11,7 +11,6 @@ import logging
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
 
 from app.cli_options import add_output_options
 from kvres_core import __version__
@@ -34,6 +33,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from app.progress import progress_bar
     from app.report_text import effect_lines
     from kvres_core.sim import simulate
+    from kvres_core.sim.effects import effect_to_dict
 
     with progress_bar(f"simulate {args.scenario}") as progress:
         result = simulate(
@@ -57,7 +57,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         out.write("hidden effects: none (the truth is in truth.json)\n")
         return 0
     out.write("hidden effects (the truth is in truth.json; the analysis never reads it):\n")
-    for line in effect_lines([_effect_dict(e) for e in result.effects]):
+    for line in effect_lines([effect_to_dict(e) for e in result.effects]):
         out.write(line + "\n")
     landing = args.scenario == "mission" and not args.no_landing_shift
     if landing:
@@ -66,23 +66,6 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             "know, as on the real rovers; --no-landing-shift leaves it out)\n"
         )
     return 0
-
-
-def _effect_dict(effect: Any) -> dict[str, Any]:
-    kind = effect.kind
-    value: float | list[float] = (
-        effect.estimate[0] if kind.size == 1 else [float(x) for x in effect.estimate]
-    )
-    drift = effect.drift_per_sol
-    return {
-        "cause": effect.cause,
-        "params": dict(effect.params),
-        "estimate": {kind.estimate: value},
-        "onset_sol": effect.onset_sol,
-        "drift_per_sol": None
-        if drift is None
-        else (drift[0] if kind.size == 1 else [float(x) for x in drift]),
-    }
 
 
 def _cmd_detect(args: argparse.Namespace) -> int:
