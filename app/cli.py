@@ -249,15 +249,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     if not args.verbose:  # the migrations' set-up chatter is for debugging
         logging.getLogger("alembic").setLevel(logging.WARNING)
-    if quiet:
-        from app.progress import set_quiet
+    from app.progress import set_quiet
 
-        set_quiet(True)
+    set_quiet(quiet)
     try:
         return handler(args)
     except KVResError as exc:
         sys.stderr.write(f"kvres {args.command}: {exc}\n")
         return 1
+    finally:
+        set_quiet(False)  # main() may be called again in the same process
 
 
 if __name__ == "__main__":

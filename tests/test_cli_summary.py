@@ -18,6 +18,7 @@ from typing import Any
 import pytest
 
 from app.cli import main
+from app.progress import progress_bar
 from app.report_text import diagnosis_lines, finding_lines, run_summary, unexplained_lines
 from kvres_core.dataset import DatasetMeta, Measurement, ModelSet, Pose, write_dataset
 from tests.diagnose_scenes import _rig, make_scene
@@ -141,6 +142,10 @@ def test_run_json_prints_the_report_and_quiet_prints_nothing(
     status, printed, err = run_cli(["run", str(mission), "--out", str(tmp_path / "q"), "--quiet"])
     assert status == 0 and printed == "" and err == ""
     assert (tmp_path / "q" / "report.json").is_file()
+    stream = io.StringIO()  # --quiet lasts one command, not the process
+    with progress_bar("next", stream=stream, interval_s=0.0) as progress:
+        progress(1, 1)
+    assert stream.getvalue().startswith("next: 1 pose in ")
 
 
 def test_diagnose_prints_the_same_finding_as_run(
