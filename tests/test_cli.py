@@ -8,7 +8,17 @@ import pytest
 
 from app.cli import build_parser, main
 
-SUBCOMMANDS = ["inspect", "simulate", "detect", "run", "refit", "diagnose", "serve", "demo"]
+SUBCOMMANDS = [
+    "inspect",
+    "simulate",
+    "detect",
+    "run",
+    "refit",
+    "diagnose",
+    "serve",
+    "demo",
+    "ingest",
+]
 
 
 def test_help_lists_every_subcommand() -> None:
