@@ -5,8 +5,9 @@
     Rig ─┬─ ArmModel
          ├─ CameraModelSet ── CameraModel (full/half × left/right, model text + provenance)
          └─ Dataset ── Pose ── Detection ─┬─ Residual (one)
-                 └── DatasetModelSet       └─ Review ── ReviewEvent (every change kept)
-    User        Job ── JobLog
+                 ├── DatasetModelSet       ├─ Review ── ReviewEvent (every change kept)
+                 └── ReviewPolicy          └─ Adjudication (every one kept)
+    User        Job ── JobLog        AuditEvent (append-only: who did what, when)
 
 Per-pose writes are idempotent through unique constraints (a pose key per dataset; one
 detection per pose, model set and fiducial; one current review per reviewer and detection),
@@ -35,7 +36,9 @@ from sqlalchemy import (
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
 __all__ = [
+    "Adjudication",
     "ArmModel",
+    "AuditEvent",
     "Base",
     "CameraModel",
     "CameraModelSet",
@@ -48,6 +51,7 @@ __all__ = [
     "Residual",
     "Review",
     "ReviewEvent",
+    "ReviewPolicy",
     "Rig",
     "User",
     "utcnow",
@@ -81,7 +85,7 @@ class Base(DeclarativeBase):
 
 
 class User(Base):
-    """A person who logs in: ``role`` is ``reviewer`` or ``admin``."""
+    """A person who logs in: ``role`` is ``reviewer``, ``lead`` (adjudicates) or ``admin``."""
 
     __tablename__ = "user"
 
@@ -228,7 +232,9 @@ class Detection(Base):
 
     Image positions are (sample, line) in pixels of the pose's resolution; ``None`` where a
     camera has none. ``auto_verdict`` is ``accepted``, ``rejected`` or ``None`` (not judged).
-    Score maps are ``.npy`` files in the data folder, paths relative to it.
+    Score maps are ``.npy`` files in the data folder, paths relative to it. ``consensus`` is
+    what its reviews add up to under the dataset's review policy (:mod:`app.services.consensus`),
+    recomputed whenever a verdict, an adjudication or the policy changes.
     """
 
     __tablename__ = "detection"
@@ -256,6 +262,9 @@ class Detection(Base):
     score_map_left_path: Mapped[str | None] = mapped_column(Text)
     score_map_right_path: Mapped[str | None] = mapped_column(Text)
     detector_config: Mapped[JSONDict] = mapped_column(default=dict)
+    consensus: Mapped[str] = mapped_column(
+        String(24), default="unreviewed", server_default="unreviewed", index=True
+    )
     created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
 
     pose: Mapped[Pose] = relationship()
@@ -288,7 +297,9 @@ class Residual(Base):
 class Review(Base):
     """One reviewer's current verdict on one detection (``found``, ``not_found``, ``unsure``).
 
-    ``version`` counts its changes; each change is also a :class:`ReviewEvent`.
+    ``version`` counts its changes; each change is also a :class:`ReviewEvent`. A verdict
+    carried over from another model set's detection of the same pose and image position names
+    that detection in ``carried_from_detection_id``.
     """
 
     __tablename__ = "review"
@@ -300,6 +311,9 @@ class Review(Base):
     verdict: Mapped[str] = mapped_column(String(16))
     comment: Mapped[str] = mapped_column(Text, default="")
     version: Mapped[int] = mapped_column(Integer, default=1)
+    carried_from_detection_id: Mapped[int | None] = mapped_column(
+        ForeignKey("detection.id", ondelete="SET NULL")
+    )
     created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
     updated_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
 
@@ -321,6 +335,76 @@ class ReviewEvent(Base):
     verdict: Mapped[str] = mapped_column(String(16))
     comment: Mapped[str] = mapped_column(Text, default="")
     created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+
+
+class ReviewPolicy(Base):
+    """How much review a dataset's detections need (a dataset without a row has the default).
+
+    ``required_verdicts`` independent verdicts make a consensus; a detection *must* be
+    reviewed when ``review_all``, or when it is over the spec (``review_over_spec``) or
+    rejected near the acceptance boundary (``review_near_boundary``). For the others, with
+    ``auto_accept_suffices``, an automatic acceptance no reviewer contradicted is enough.
+    """
+
+    __tablename__ = "review_policy"
+
+    dataset_id: Mapped[int] = mapped_column(
+        ForeignKey("dataset.id", ondelete="CASCADE"), primary_key=True
+    )
+    required_verdicts: Mapped[int] = mapped_column(Integer, default=2)
+    review_over_spec: Mapped[bool] = mapped_column(Boolean, default=True)
+    review_near_boundary: Mapped[bool] = mapped_column(Boolean, default=True)
+    review_all: Mapped[bool] = mapped_column(Boolean, default=False)
+    auto_accept_suffices: Mapped[bool] = mapped_column(Boolean, default=True)
+    updated_by_id: Mapped[int | None] = mapped_column(ForeignKey("user.id", ondelete="SET NULL"))
+    updated_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+
+
+class Adjudication(Base):
+    """A lead's settlement of a disputed or unsure detection: a verdict and a reason.
+
+    Every adjudication is kept; the one that stands has ``active``. A reviewer's later change
+    of verdict reopens it (``active`` False, ``reopened_at`` set).
+    """
+
+    __tablename__ = "adjudication"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    detection_id: Mapped[int] = mapped_column(
+        ForeignKey("detection.id", ondelete="CASCADE"), index=True
+    )
+    user_id: Mapped[int] = mapped_column(ForeignKey("user.id", ondelete="RESTRICT"))
+    verdict: Mapped[str] = mapped_column(String(16))
+    reason: Mapped[str] = mapped_column(Text)
+    active: Mapped[bool] = mapped_column(Boolean, default=True)
+    carried_from_detection_id: Mapped[int | None] = mapped_column(
+        ForeignKey("detection.id", ondelete="SET NULL")
+    )
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+    reopened_at: Mapped[dt.datetime | None]
+
+    user: Mapped[User] = relationship()
+
+
+class AuditEvent(Base):
+    """One entry of the append-only curation history: who did what, when.
+
+    ``action``: ``review``, ``carry_over``, ``adjudicate``, ``reopen``, ``policy``,
+    ``export``, ``refit``. Dataset and detection are plain ids (no foreign keys), so the
+    history outlives what it describes; rows are never updated or deleted.
+    """
+
+    __tablename__ = "audit_event"
+    __table_args__ = (Index("ix_audit_event_dataset", "dataset_id", "id"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+    user_id: Mapped[int | None] = mapped_column(Integer)
+    username: Mapped[str] = mapped_column(String(64), default="")
+    action: Mapped[str] = mapped_column(String(32))
+    dataset_id: Mapped[int | None] = mapped_column(Integer)
+    detection_id: Mapped[int | None] = mapped_column(Integer, index=True)
+    detail: Mapped[JSONDict] = mapped_column(default=dict)
 
 
 class Job(Base):
