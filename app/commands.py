@@ -45,7 +45,7 @@ def add_arguments(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
     p = sub.add_parser("user", help="manage reviewer accounts")
     p.add_argument("action", choices=["add"], help="add: create an account")
     p.add_argument("name", help="the username")
-    p.add_argument("--role", choices=["reviewer", "admin"], default="reviewer")
+    p.add_argument("--role", choices=["reviewer", "lead", "admin"], default="reviewer")
     p.add_argument(
         "--password-stdin",
         action="store_true",

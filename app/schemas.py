@@ -52,7 +52,7 @@ class LoginIn(BaseModel):
 class UserIn(BaseModel):
     username: str = Field(min_length=1, max_length=64)
     password: str = Field(min_length=8)
-    role: Literal["reviewer", "admin"] = "reviewer"
+    role: Literal["reviewer", "lead", "admin"] = "reviewer"
 
 
 class UserOut(_Orm):
@@ -161,6 +161,9 @@ class ReviewOut(_Orm):
     version: int
     created_at: dt.datetime
     updated_at: dt.datetime
+    carried_from_detection_id: int | None = Field(
+        default=None, description="set when the verdict was carried over from that detection"
+    )
 
 
 class ReviewEventOut(_Orm):
@@ -201,6 +204,12 @@ class DetectionOut(_Orm):
     )
     near_boundary: bool = False
     queue_reason: str = ""
+    consensus: str = Field(
+        default="unreviewed",
+        description="the consensus state (README 'Curation'); 'hidden' for a reviewer who has "
+        "not judged a detection others have (blind mode)",
+    )
+    verdict_count: int = 0
     has_score_map_left: bool
     has_score_map_right: bool
     residual: ResidualOut | None
@@ -245,3 +254,54 @@ class JobLogOut(_Orm):
     at: dt.datetime
     level: str
     message: str
+
+
+class ReviewPolicyIn(BaseModel):
+    """A dataset's review policy (README "Curation")."""
+
+    required_verdicts: int = Field(default=2, ge=1, le=10)
+    review_over_spec: bool = True
+    review_near_boundary: bool = True
+    review_all: bool = False
+    auto_accept_suffices: bool = True
+
+
+class ReviewPolicyOut(ReviewPolicyIn):
+    dataset_id: int
+
+
+class AdjudicationIn(BaseModel):
+    verdict: Literal["found", "not_found"]
+    reason: str = Field(min_length=1, max_length=4000)
+
+
+class AdjudicationOut(_Orm):
+    id: int
+    detection_id: int
+    user_id: int
+    lead: str
+    verdict: str
+    reason: str
+    active: bool
+    carried_from_detection_id: int | None
+    created_at: dt.datetime
+    reopened_at: dt.datetime | None
+
+
+class AuditEventOut(_Orm):
+    id: int
+    at: dt.datetime
+    user_id: int | None
+    username: str
+    action: str
+    dataset_id: int | None
+    detection_id: int | None
+    detail: dict[str, Any]
+
+
+class AdjudicationItemOut(BaseModel):
+    """One detection of the lead's queue: every verdict with its comment and history."""
+
+    detection: DetectionOut
+    history: list[ReviewEventOut]
+    adjudications: list[AdjudicationOut]

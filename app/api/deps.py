@@ -1,7 +1,8 @@
 """Dependencies of the API handlers, as ``Annotated`` aliases.
 
 ``SessionDep`` is a database session committed when the handler returns; ``CurrentUser``
-the logged-in user (401 otherwise), ``AdminUser`` one with the admin role (403 otherwise).
+the logged-in user (401 otherwise), ``AdminUser`` one with the admin role (403 otherwise),
+``LeadUser`` a lead (adjudicates) or an admin (403 otherwise).
 :class:`Loader` is the one place that loads a row named by the path or answers 404, and
 checks that the user may change it or answers 403. :func:`verify_csrf` guards every
 state-changing request of the API router.
@@ -28,6 +29,7 @@ __all__ = [
     "DetectionDep",
     "EditableJob",
     "JobDep",
+    "LeadUser",
     "Loader",
     "ModelSetDep",
     "PoseDep",
@@ -87,6 +89,15 @@ def get_admin_user(request: Request, user: CurrentUser) -> User:
 
 
 AdminUser = Annotated[User, Depends(get_admin_user)]
+
+
+def get_lead_user(request: Request, user: CurrentUser) -> User:
+    if user.role not in ("admin", "lead"):
+        raise AppError("forbidden_lead", action=f"{request.method} {request.url.path}")
+    return user
+
+
+LeadUser = Annotated[User, Depends(get_lead_user)]
 
 
 async def verify_csrf(request: Request) -> None:

@@ -7,6 +7,7 @@ from fastapi import APIRouter, Depends
 from app.api.deps import verify_csrf
 from app.api.routes import (
     analysis,
+    curation,
     datasets,
     detections,
     diagnosis,
@@ -33,6 +34,7 @@ for module in (
     poses,
     detections,
     reviews,
+    curation,
     jobs,
     images,
     analysis,

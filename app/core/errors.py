@@ -28,6 +28,7 @@ ERRORS: dict[str, ErrorSpec] = {
     "bad_credentials": ErrorSpec(401, "wrong username or password"),
     "csrf_failed": ErrorSpec(403, "missing or wrong CSRF token"),
     "forbidden": ErrorSpec(403, "{action} needs the admin role"),
+    "forbidden_lead": ErrorSpec(403, "{action} needs the lead or admin role"),
     "forbidden_edit": ErrorSpec(403, "only its creator or an admin may change {what} {id}"),
     "not_found": ErrorSpec(404, "{what} {id} not found"),
     "user_exists": ErrorSpec(409, "user {username!r} already exists"),
@@ -50,6 +51,13 @@ ERRORS: dict[str, ErrorSpec] = {
         "for the {size} parameters per camera of subset {subset!r}",
     ),
     "refit_bad_option": ErrorSpec(422, "{reason}"),
+    "not_adjudicable": ErrorSpec(
+        409,
+        "detection {id} is {state}; only disputed or unsure detections (or adjudicated ones, "
+        "again) can be adjudicated",
+    ),
+    "bad_policy": ErrorSpec(422, "{reason}"),
+    "bad_adjudication": ErrorSpec(422, "{reason}"),
 }
 
 

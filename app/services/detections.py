@@ -1,9 +1,12 @@
 """Detections for the review queue and the detection page.
 
-The queue, by default, holds the detections that need a look: those over the spec, those the
-acceptance rule rejected *near its boundary* (every failing metric within
-``boundary_fraction`` of its threshold: perhaps a correct detection wrongly rejected), and
-those nobody has reviewed yet. It is ordered most suspect first:
+The queue (``needs_review``) holds the detections that still lack the number of verdicts their
+dataset's review policy asks for (:mod:`app.services.consensus`) and that the policy says must
+be reviewed (by default those over the spec and those the acceptance rule rejected *near its
+boundary*: every failing metric within ``boundary_fraction`` of its threshold, perhaps a
+correct detection wrongly rejected) or that someone began to review; a reviewer's default queue
+also leaves out what they judged themselves (``unreviewed_by``): "needs my verdict". Settled
+detections (adjudicated) never queue. It is ordered most suspect first:
 
 1. over the spec, longest residual first;
 2. rejected near the boundary, closest to it first;
@@ -26,11 +29,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from sqlalchemy import and_, exists, not_, select
+from sqlalchemy import and_, exists, func, not_, select
 from sqlalchemy.orm import Session
 
 from app.models import Dataset, Detection, Pose, Residual, Review, User
 from app.schemas import DetectionOut, ResidualOut, ReviewOut
+from app.services.carry_over import carry_over_note
+from app.services.consensus import Policy, policies, policy_of, policy_requires, visible_consensus
 from app.services.reviews import visible_reviews
 from kvres_core.acceptance import AcceptanceRule, rule_from_dict
 from kvres_core.errors import ConfigurationError
@@ -223,11 +228,37 @@ def _candidates(session: Session, filters: QueueFilter) -> list[tuple[Detection,
     return [(d, r) for d, r in session.execute(query)]
 
 
+def _needs_verdicts(
+    detection: Detection, count: int, policy: Policy, over: bool, near: bool
+) -> bool:
+    """Whether the detection still lacks verdicts the policy asks for (module docstring)."""
+    if detection.consensus.startswith("adjudicated_") or count >= policy.required_verdicts:
+        return False
+    return count > 0 or policy_requires(policy, over_spec=over, near_boundary=near)
+
+
+def _review_context(
+    session: Session, filters: QueueFilter
+) -> tuple[dict[int, int], dict[int, int], dict[int, Policy]]:
+    """Verdict counts per detection, the dataset of each detection, the datasets' policies."""
+    if not filters.needs_review:
+        return {}, {}, {}
+    counts: dict[int, int] = {
+        detection_id: n
+        for detection_id, n in session.execute(
+            select(Review.detection_id, func.count()).group_by(Review.detection_id)
+        )
+    }
+    query = select(Detection.id, Pose.dataset_id).join(Pose, Pose.id == Detection.pose_id)
+    if filters.dataset_id is not None:
+        query = query.where(Pose.dataset_id == filters.dataset_id)
+    dataset_of: dict[int, int] = {d: ds for d, ds in session.execute(query)}
+    return counts, dataset_of, policies(session=session, dataset_ids=set(dataset_of.values()))
+
+
 def _ranked(session: Session, filters: QueueFilter) -> list[Detection]:
     rule = shipped_rule()
-    reviewed = set(
-        session.scalars(select(Review.detection_id).distinct()) if filters.needs_review else []
-    )
+    counts, dataset_of, by_dataset = _review_context(session, filters)
     ranked = []
     for detection, residual in _candidates(session, filters):
         metrics = detection.metrics or {}
@@ -236,7 +267,9 @@ def _ranked(session: Session, filters: QueueFilter) -> list[Detection]:
         margin = acceptance_margin(metrics, rule)
         near = _near_boundary(detection, margin, filters.boundary_fraction)
         over = bool(residual.over_spec) if residual is not None else False
-        if filters.needs_review and not (over or near or detection.id not in reviewed):
+        if filters.needs_review and not _needs_verdicts(
+            detection, counts.get(detection.id, 0), by_dataset[dataset_of[detection.id]], over, near
+        ):
             continue
         length = residual.residual_mm if residual is not None else None
         ranked.append((_suspicion(detection, length, over, margin, near), detection))
@@ -272,10 +305,13 @@ def review_out(review: Review) -> ReviewOut:
         version=review.version,
         created_at=review.created_at,
         updated_at=review.updated_at,
+        carried_from_detection_id=review.carried_from_detection_id,
     )
 
 
-def _queue_reason(detection: Detection, near: bool, reviewed: bool) -> str:
+def _queue_reason(detection: Detection, near: bool, count: int, policy: Policy, note: str) -> str:
+    """Why the detection is (or would be) in the queue: what makes it suspect, how many
+    verdicts it has of how many, and whether verdicts of its pose carried over."""
     residual = detection.residual
     reasons = []
     if residual is not None and residual.over_spec:
@@ -284,22 +320,26 @@ def _queue_reason(detection: Detection, near: bool, reviewed: bool) -> str:
         reasons.append("rejected near the boundary")
     elif detection.auto_verdict == "rejected":
         reasons.append("rejected")
-    if not reviewed:
+    if count == 0:
         reasons.append("unreviewed")
+    elif count < policy.required_verdicts:
+        reasons.append(f"{count} of {policy.required_verdicts} verdicts")
+    if note:
+        reasons.append(note)
     return ", ".join(reasons)
 
 
 def detection_out(*, session: Session, detection: Detection, user: User) -> DetectionOut:
     """The API view of a detection, with the reviews ``user`` may see (blind mode)."""
     reviews = visible_reviews(session=session, detection=detection, user=user)
-    reviewed = reviews != [] or session.scalar(
-        select(exists().where(Review.detection_id == detection.id))
-    )
+    count = session.scalar(select(func.count()).where(Review.detection_id == detection.id)) or 0
     mine = next((r for r in reviews if r.user_id == user.id), None)
     residual = detection.residual
     margin = acceptance_margin(detection.metrics or {}, shipped_rule())
     near = _near_boundary(detection, margin, BOUNDARY_FRACTION)
     pose = detection.pose
+    policy = policy_of(session=session, dataset_id=pose.dataset_id)
+    note = carry_over_note(session=session, detection=detection)
     return DetectionOut(
         id=detection.id,
         pose_id=detection.pose_id,
@@ -322,7 +362,9 @@ def detection_out(*, session: Session, detection: Detection, user: User) -> Dete
         auto_verdict=detection.auto_verdict,
         acceptance_margin=None if margin is None or not math.isfinite(margin) else margin,
         near_boundary=near,
-        queue_reason=_queue_reason(detection, near, bool(reviewed)),
+        queue_reason=_queue_reason(detection, near, count, policy, note),
+        consensus=visible_consensus(detection.consensus, user=user, judged=mine is not None),
+        verdict_count=count,
         has_score_map_left=detection.score_map_left_path is not None,
         has_score_map_right=detection.score_map_right_path is not None,
         residual=None if residual is None else ResidualOut.model_validate(residual),

@@ -2,7 +2,8 @@
 
 One work item per pose that has no detection yet with that model set (so a resumed job does
 only what is left); each item's outcome is written with upserts keyed by (pose, model set,
-fiducial), so an item done twice is still stored once.
+fiducial), so an item done twice is still stored once. Verdicts given on another model set's
+detection of the same pose and position carry over (:mod:`app.services.carry_over`).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from app.models import (
     Pose,
     Residual,
 )
+from app.services.carry_over import carry_over_verdicts
 from app.services.consistency import judge_epipolar
 from kvres_core.residuals import summarize
 
@@ -195,6 +197,9 @@ def store_detect(
         if d.get("residual") is not None
     ]
     upsert(session, Residual, residuals, keys=("detection_id",), update=_RESIDUAL_FIELDS)
+    carried = carry_over_verdicts(session=session, detection_ids=list(ids.values()))
+    if carried:
+        return StoreOutcome(log=[f"pose {item['request']['pose_key']}: verdicts carried over"])
     return StoreOutcome()
 
 

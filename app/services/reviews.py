@@ -3,7 +3,10 @@
 A reviewer's second verdict on the same detection updates their :class:`~app.models.Review`
 (``version`` + 1) and adds a :class:`~app.models.ReviewEvent`; two reviewers' verdicts are two
 reviews. Blind mode: :func:`visible_reviews` shows others' verdicts on a detection only to a
-reviewer who has given theirs (admins see all).
+reviewer who has given theirs (leads and admins see all).
+
+Each verdict is also an event of the curation history (:mod:`app.services.audit`); a changed
+verdict reopens a standing adjudication; the detection's consensus is recomputed.
 """
 
 from __future__ import annotations
@@ -15,7 +18,10 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.core.db import upsert
-from app.models import Detection, Review, ReviewEvent, User, utcnow
+from app.models import Detection, Pose, Review, ReviewEvent, User, utcnow
+from app.services.adjudication import reopen_adjudication
+from app.services.audit import record_event, sees_all
+from app.services.consensus import recompute_consensus
 
 __all__ = [
     "VERDICTS",
@@ -43,6 +49,9 @@ def review_detection(
     if verdict not in VERDICTS:
         raise ValueError(f"verdict must be one of {VERDICTS}, got {verdict!r}")
     now = utcnow()
+    previous = session.scalar(
+        select(Review.verdict).where(Review.detection_id == detection.id, Review.user_id == user.id)
+    )
     upsert(
         session,
         Review,
@@ -68,6 +77,7 @@ def review_detection(
     review.verdict = verdict
     review.comment = comment
     review.updated_at = now
+    review.carried_from_detection_id = None
     session.add(
         ReviewEvent(
             review_id=review.id,
@@ -80,6 +90,17 @@ def review_detection(
         )
     )
     session.flush()
+    record_event(
+        session=session,
+        user=user,
+        action="review",
+        dataset_id=session.scalar(select(Pose.dataset_id).where(Pose.id == detection.pose_id)),
+        detection_id=detection.id,
+        detail={"verdict": verdict, "comment": comment, "version": review.version},
+    )
+    if previous != verdict:
+        reopen_adjudication(session=session, detection=detection, user=user)
+    recompute_consensus(session=session, detection_ids=[detection.id])
     return review
 
 
@@ -93,9 +114,9 @@ def reviews_of(*, session: Session, detection: Detection) -> list[Review]:
 
 
 def visible_reviews(*, session: Session, detection: Detection, user: User) -> list[Review]:
-    """The reviews ``user`` may see: all for an admin or once they gave theirs, else theirs."""
+    """The reviews ``user`` may see: all for a lead or an admin or once they gave theirs."""
     reviews = reviews_of(session=session, detection=detection)
-    if user.role == "admin" or any(r.user_id == user.id for r in reviews):
+    if sees_all(user) or any(r.user_id == user.id for r in reviews):
         return reviews
     return []
 

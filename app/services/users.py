@@ -11,7 +11,7 @@ from app.models import User
 
 __all__ = ["ROLES", "authenticate", "create_user", "get_user_by_name"]
 
-ROLES = ("reviewer", "admin")
+ROLES = ("reviewer", "lead", "admin")
 
 
 def get_user_by_name(*, session: Session, username: str) -> User | None:

@@ -42,7 +42,8 @@ def read_detections(
     offset: int = 0,
     limit: int = 100,
 ) -> list[DetectionOut]:
-    """Detections, most suspect first; ``queue=true`` keeps those that need review."""
+    """Detections, most suspect first; ``queue=true`` keeps those that need the user's verdict
+    (they lack the verdicts the review policy asks for and the user has not judged them)."""
     try:
         ranges = tuple(MetricRange.parse(text) for text in metric or [])
     except ValueError as exc:
@@ -60,7 +61,7 @@ def read_detections(
         residual_max_mm=residual_max_mm,
         metric_ranges=ranges,
         needs_review=queue,
-        unreviewed_by=user.id if mine_unreviewed else None,
+        unreviewed_by=user.id if mine_unreviewed or queue else None,
     )
     found = list_detections(session=session, filters=filters, offset=offset, limit=min(limit, 1000))
     return [detection_out(session=session, detection=d, user=user) for d in found]
