@@ -33,6 +33,7 @@ __all__ = [
     "Loader",
     "ModelSetDep",
     "PoseDep",
+    "ReadableJobFiles",
     "RunnerDep",
     "SessionDep",
     "SettingsDep",
@@ -119,7 +120,7 @@ class Loader(Generic[Row]):
     """Load ``model`` by the path parameter ``{what}_id`` or 404; optionally may-edit or 403.
 
     ``may_edit(user, row)`` is asked only when given; a False answer is a 403 naming the
-    action.
+    action (the error code ``refusal``).
     """
 
     def __init__(
@@ -128,10 +129,12 @@ class Loader(Generic[Row]):
         what: str,
         *,
         may_edit: Callable[[User, Row], bool] | None = None,
+        refusal: str = "forbidden_edit",
     ) -> None:
         self.model = model
         self.what = what
         self.may_edit = may_edit
+        self.refusal = refusal
 
     def __call__(self, request: Request, session: SessionDep, user: CurrentUser) -> Row:
         raw = request.path_params.get(f"{self.what.replace(' ', '_')}_id", "")
@@ -140,12 +143,17 @@ class Loader(Generic[Row]):
         if row is None:
             raise AppError("not_found", what=self.what, id=raw)
         if self.may_edit is not None and not self.may_edit(user, row):
-            raise AppError("forbidden_edit", what=self.what, id=raw)
+            raise AppError(self.refusal, what=self.what, id=raw)
         return row
 
 
 def _job_editable(user: User, job: Job) -> bool:
     return user.role == "admin" or job.created_by_id == user.id
+
+
+def _files_readable(user: User, job: Job) -> bool:
+    """Blind mode: an export's files show verdicts as its creator may see them."""
+    return user.role in ("admin", "lead") or job.created_by_id == user.id
 
 
 DatasetDep = Annotated[Dataset, Depends(Loader(Dataset, "dataset"))]
@@ -154,3 +162,6 @@ DetectionDep = Annotated[Detection, Depends(Loader(Detection, "detection"))]
 ModelSetDep = Annotated[CameraModelSet, Depends(Loader(CameraModelSet, "model set"))]
 JobDep = Annotated[Job, Depends(Loader(Job, "job"))]
 EditableJob = Annotated[Job, Depends(Loader(Job, "job", may_edit=_job_editable))]
+ReadableJobFiles = Annotated[
+    Job, Depends(Loader(Job, "job", may_edit=_files_readable, refusal="forbidden_files"))
+]

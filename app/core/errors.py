@@ -30,6 +30,9 @@ ERRORS: dict[str, ErrorSpec] = {
     "forbidden": ErrorSpec(403, "{action} needs the admin role"),
     "forbidden_lead": ErrorSpec(403, "{action} needs the lead or admin role"),
     "forbidden_edit": ErrorSpec(403, "only its creator or an admin may change {what} {id}"),
+    "forbidden_files": ErrorSpec(
+        403, "the files of {what} {id} are for its creator, leads and admins (blind review)"
+    ),
     "not_found": ErrorSpec(404, "{what} {id} not found"),
     "user_exists": ErrorSpec(409, "user {username!r} already exists"),
     "job_not_cancellable": ErrorSpec(

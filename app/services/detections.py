@@ -48,6 +48,7 @@ __all__ = [
     "detection_out",
     "fine_score_map_path",
     "list_detections",
+    "near_boundary",
     "queue_position",
     "review_out",
     "score_map",
@@ -156,6 +157,12 @@ def _near_boundary(detection: Detection, margin: float | None, fraction: float) 
         return False
     # Without a measurable margin every rejection may be near the boundary.
     return margin is None or margin >= -fraction
+
+
+def near_boundary(detection: Detection, *, fraction: float = BOUNDARY_FRACTION) -> bool:
+    """Whether the rule rejected the detection within ``fraction`` of its thresholds."""
+    margin = acceptance_margin(detection.metrics or {}, shipped_rule())
+    return _near_boundary(detection, margin, fraction)
 
 
 def _in_ranges(metrics: Mapping[str, Any], ranges: Sequence[MetricRange]) -> bool:

@@ -1,19 +1,25 @@
 """Export: the cleaned dataset, accepted detections with their 5D data and provenance.
 
-A detection is *accepted* when its reviewers' consensus is ``found``, or, when no reviewer
-gave a decisive verdict, when its automatic verdict is ``accepted``. Each exported row holds
+An export holds the curated selection (:mod:`app.services.curated`): by default what the
+reviewers agreed was found or a lead adjudicated found, and automatic acceptances where the
+review policy lets them suffice and no reviewer rejected them. Each exported row holds
 the kinematic 3D point (rover frame, metres) and the detected image position in each camera
 (pixels), with the model set, the detector configuration and the reviewers' verdicts.
 
 Files, in ``DATA_DIR/exports/job_ID/``: ``detections.csv``, ``detections.json`` and, for a
 dataset ingested from a v1 folder, ``dataset/``: a v1 folder whose ``measurements.csv`` holds
-the accepted detections (its poses carry no images; the measurements cover them).
+the accepted detections (its poses carry no images; the measurements cover them); and
+``manifest.json``: the policy, counts per consensus state (included and excluded), reviewers,
+model set, acceptance rule, code version, time and the SHA-256 of every other file. The export
+is made as its creator may see it: a reviewer's export hides others' verdicts on detections
+that reviewer did not judge.
 """
 
 from __future__ import annotations
 
 import csv
 import dataclasses
+import hashlib
 import json
 from pathlib import Path
 from typing import Any
@@ -26,25 +32,26 @@ from app.models import (
     CameraModelSet,
     Dataset,
     DatasetModelSet,
-    Detection,
     Job,
-    Pose,
-    Residual,
-    Review,
     User,
 )
-from app.services.reviews import consensus
+from app.services.audit import record_event
+from app.services.curated import curated_selection
 from kvres_core.camera import parse_model
 from kvres_core.dataset import Measurement, ModelSet, read_dataset, write_dataset
 
 __all__ = [
     "EXPORT_COLUMNS",
+    "MANIFEST",
     "export_rows",
     "finish_export",
     "plan_export",
     "store_export",
     "write_export",
+    "write_manifest",
 ]
+
+MANIFEST = "manifest.json"
 
 EXPORT_COLUMNS = (
     "pose_id",
@@ -61,6 +68,7 @@ EXPORT_COLUMNS = (
     "residual_mm",
     "auto_verdict",
     "consensus",
+    "included_as",
     "reviews",
     "model_set",
     "detector_config",
@@ -68,56 +76,34 @@ EXPORT_COLUMNS = (
 
 
 def export_rows(
-    *, session: Session, dataset: Dataset, model_set: CameraModelSet
+    *, session: Session, dataset: Dataset, model_set: CameraModelSet, viewer: User | None = None
 ) -> list[dict[str, Any]]:
-    """The accepted detections of a dataset with a model set, as export rows."""
-    query = (
-        select(Detection, Pose, Residual)
-        .join(Pose, Pose.id == Detection.pose_id)
-        .outerjoin(Residual, Residual.detection_id == Detection.id)
-        .where(Pose.dataset_id == dataset.id, Detection.model_set_id == model_set.id)
-        .order_by(Pose.sol, Pose.pose_key, Detection.fiducial)
+    """The curated detections of a dataset with a model set, as export rows
+    (:func:`app.services.curated.curated_selection`)."""
+    return curated_selection(
+        session=session, dataset=dataset, model_set=model_set, viewer=viewer
+    ).rows
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as stream:
+        for block in iter(lambda: stream.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def write_manifest(out: Path, manifest: dict[str, Any]) -> dict[str, Any]:
+    """Write ``manifest.json`` beside the files of ``out``, with the SHA-256 of each file."""
+    files = sorted(
+        p for p in out.rglob("*") if p.is_file() and p.relative_to(out).as_posix() != MANIFEST
     )
-    rows = []
-    for detection, pose, residual in session.execute(query):
-        reviews = list(
-            session.scalars(
-                select(Review).where(Review.detection_id == detection.id).order_by(Review.id)
-            )
-        )
-        verdict = consensus(reviews)
-        accepted = verdict == "found" or (verdict is None and detection.auto_verdict == "accepted")
-        if not accepted or detection.detected_left_sample is None:
-            continue
-        names = {
-            u.id: u.username
-            for u in session.scalars(select(User).where(User.id.in_([r.user_id for r in reviews])))
-        }
-        kinematic = residual.kinematic_m if residual is not None else [None, None, None]
-        rows.append(
-            {
-                "pose_id": pose.pose_key,
-                "sol": pose.sol,
-                "resolution": pose.resolution,
-                "fiducial": detection.fiducial,
-                "kinematic_x_m": kinematic[0],
-                "kinematic_y_m": kinematic[1],
-                "kinematic_z_m": kinematic[2],
-                "left_sample": detection.detected_left_sample,
-                "left_line": detection.detected_left_line,
-                "right_sample": detection.detected_right_sample,
-                "right_line": detection.detected_right_line,
-                "residual_mm": None if residual is None else residual.residual_mm,
-                "auto_verdict": detection.auto_verdict,
-                "consensus": verdict,
-                "reviews": [
-                    {"reviewer": names.get(r.user_id), "verdict": r.verdict} for r in reviews
-                ],
-                "model_set": f"{model_set.name} v{model_set.version}",
-                "detector_config": detection.detector_config,
-            }
-        )
-    return rows
+    document = {
+        **manifest,
+        "files": {p.relative_to(out).as_posix(): _sha256(p) for p in files},
+    }
+    (out / MANIFEST).write_text(json.dumps(document, indent=1) + "\n", encoding="utf-8")
+    return document
 
 
 def write_export(item: dict[str, Any]) -> dict[str, Any]:
@@ -130,7 +116,11 @@ def write_export(item: dict[str, Any]) -> dict[str, Any]:
         writer.writerow(EXPORT_COLUMNS)
         for row in rows:
             values = dict(row)
-            values["reviews"] = ";".join(f"{r['reviewer']}:{r['verdict']}" for r in row["reviews"])
+            values["reviews"] = (
+                "hidden"
+                if row["reviews"] is None
+                else ";".join(f"{r['reviewer']}:{r['verdict']}" for r in row["reviews"])
+            )
             values["detector_config"] = json.dumps(row["detector_config"], sort_keys=True)
             writer.writerow(["" if values[c] is None else values[c] for c in EXPORT_COLUMNS])
     document = {
@@ -176,6 +166,8 @@ def write_export(item: dict[str, Any]) -> dict[str, Any]:
             measurements=measurements,
         )
         files.append("dataset/")
+    write_manifest(out, item["manifest"])
+    files.append(MANIFEST)
     return {"files": files, "rows": len(rows)}
 
 
@@ -202,7 +194,11 @@ def plan_export(session: Session, job: Job, context: JobContext) -> Plan:
     model_set = session.get(CameraModelSet, job.params.get("model_set_id"))
     if dataset is None or model_set is None:
         raise LookupError("the dataset or model set of this export no longer exists")
-    rows = export_rows(session=session, dataset=dataset, model_set=model_set)
+    creator = session.get(User, job.created_by_id) if job.created_by_id is not None else None
+    selection = curated_selection(
+        session=session, dataset=dataset, model_set=model_set, viewer=creator
+    )
+    rows = selection.rows
     item = {
         "out_dir": str((context.data_dir / "exports" / f"job_{job.id}").resolve()),
         "rows": rows,
@@ -212,17 +208,39 @@ def plan_export(session: Session, job: Job, context: JobContext) -> Plan:
         "provenance": {
             "dataset": dataset.name,
             "model_set": {"id": model_set.id, "name": model_set.name, "version": model_set.version},
-            "acceptance": "reviewers' consensus 'found', else the automatic verdict 'accepted'",
+            "acceptance": selection.manifest["selection_rule"],
         },
+        "manifest": {**selection.manifest, "job_id": job.id},
     }
-    return Plan(items=[item], total=1, log=[f"{len(rows)} accepted detections to export"])
+    return Plan(items=[item], total=1, log=[f"{len(rows)} curated detections to export"])
 
 
 def store_export(
     session: Session, job: Job, item: dict[str, Any], result: dict[str, Any], context: JobContext
 ) -> StoreOutcome:
-    """Record the files written."""
-    job.result = {"folder": f"exports/job_{job.id}", **result}
+    """Record the files written, and the export in the curation history."""
+    manifest = item["manifest"]
+    job.result = {
+        "folder": f"exports/job_{job.id}",
+        **result,
+        "selection_sha256": manifest["selection_sha256"],
+        "counts": manifest["counts"],
+        "included_by": manifest["included_by"],
+    }
+    creator = session.get(User, job.created_by_id) if job.created_by_id is not None else None
+    record_event(
+        session=session,
+        user=creator,
+        action="export",
+        dataset_id=manifest["dataset"]["id"],
+        detail={
+            "job_id": job.id,
+            "model_set": manifest["model_set"],
+            "rows": result["rows"],
+            "included_by": manifest["included_by"],
+            "selection_sha256": manifest["selection_sha256"],
+        },
+    )
     return StoreOutcome(log=[f"wrote {', '.join(result['files'])}"])
 
 

@@ -1,12 +1,14 @@
 """The refit job (HIPS), the comparison of model sets, and model-set export as JPL files.
 
-A refit takes the accepted detections of a dataset with one model set (reviewers' consensus
-``found``, else the automatic verdict ``accepted``: :func:`app.services.export.export_rows`)
-inside a data window (sols, data-set tags, resolution), refits both cameras with
-:func:`kvres_core.hips.refit_camera_models` and stores the result as a new version of a
+A refit takes the curated detections of a dataset with one model set, exactly the selection
+an export holds (:func:`app.services.curated.curated_selection`), inside a data window (sols,
+data-set tags, resolution), refits both cameras with :func:`kvres_core.hips.refit_camera_models`
+and stores the result as a new version of a
 camera model set, with provenance (data window, subset, weights, loss, job, date), linked to
-the dataset. It then queues a detect job with the new set, so that its residuals join the
-trend and the comparison.
+the dataset. Its result carries the selection's manifest and names the latest export of the
+same selection (``export_job_id``, same ``selection_sha256``) when there is one. It then
+queues a detect job with the new set, so that its residuals join the trend and the comparison
+(the verdicts of poses already judged carry over to it).
 
 :func:`compare_sets` judges model sets on the same curated 5D data (the accepted detections
 of one set): the statistics of each standard window and the trend panels, side by side.
@@ -30,7 +32,8 @@ from sqlalchemy.orm import Session
 from app.core.errors import AppError
 from app.jobs.base import JobContext, Plan, StoreOutcome
 from app.models import CameraModelSet, Dataset, DatasetModelSet, Job, Pose, User
-from app.services.export import export_rows
+from app.services.audit import record_event
+from app.services.curated import Selection, curated_selection
 from app.services.jobs import create_job
 from app.services.model_sets import link_model_set, store_model_set
 from kvres_core.camera import CameraParametrisation, format_model, parse_model
@@ -102,17 +105,20 @@ def accepted_correspondences(
     sol_max: int | None = None,
     data_sets: Sequence[str] | None = None,
     resolution: str | None = None,
+    selection: Selection | None = None,
 ) -> Correspondences:
-    """The accepted detections (with both image positions) of a data window, as 5D data."""
+    """The curated detections (with both image positions) of a data window, as 5D data."""
     tags = {
         key: tag
         for key, tag in session.execute(
             select(Pose.pose_key, Pose.data_set).where(Pose.dataset_id == dataset.id)
         )
     }
+    if selection is None:
+        selection = curated_selection(session=session, dataset=dataset, model_set=model_set)
     rows = [
         r
-        for r in export_rows(session=session, dataset=dataset, model_set=model_set)
+        for r in selection.rows
         if r["right_sample"] is not None
         and r["kinematic_x_m"] is not None
         and (sol_min is None or r["sol"] >= sol_min)
@@ -211,6 +217,19 @@ def start_refit(
 # --- the job ------------------------------------------------------------------------------------
 
 
+def _matching_export(session: Session, job: Job, digest: str) -> int | None:
+    """The latest succeeded export of the same dataset and model set with this selection."""
+    for export in session.scalars(
+        select(Job).where(Job.kind == "export", Job.status == "succeeded").order_by(Job.id.desc())
+    ):
+        same = export.params.get("dataset_id") == job.params.get("dataset_id") and (
+            export.params.get("model_set_id") == job.params.get("model_set_id")
+        )
+        if same and (export.result or {}).get("selection_sha256") == digest:
+            return export.id
+    return None
+
+
 def plan_refit(session: Session, job: Job, context: JobContext) -> Plan:
     """One item: the window's accepted detections, read now, and the starting models."""
     if job.result and job.result.get("model_set_id"):
@@ -219,9 +238,19 @@ def plan_refit(session: Session, job: Job, context: JobContext) -> Plan:
     model_set = session.get(CameraModelSet, job.params.get("model_set_id"))
     if dataset is None or model_set is None:
         raise LookupError("the dataset or model set of this refit no longer exists")
+    selection = curated_selection(session=session, dataset=dataset, model_set=model_set)
     data = accepted_correspondences(
-        session=session, dataset=dataset, model_set=model_set, **_window(job.params)
+        session=session,
+        dataset=dataset,
+        model_set=model_set,
+        selection=selection,
+        **_window(job.params),
     )
+    manifest = {
+        **selection.manifest,
+        "rows_in_window": len(data),
+        "export_job_id": _matching_export(session, job, selection.manifest["selection_sha256"]),
+    }
     models = {(m.resolution, m.camera): m.model_text for m in model_set.models}
     item = {
         "data": _data_to_item(data),
@@ -235,8 +264,11 @@ def plan_refit(session: Session, job: Job, context: JobContext) -> Plan:
             "from_model_set": f"{model_set.name} v{model_set.version}",
             "window": {k: v for k, v in _window(job.params).items() if v is not None},
             "job": job.id,
-            "acceptance": "reviewers' consensus 'found', else the automatic verdict 'accepted'",
+            "acceptance": selection.manifest["selection_rule"],
+            "selection_sha256": selection.manifest["selection_sha256"],
+            "export_job_id": manifest["export_job_id"],
         },
+        "manifest": manifest,
     }
     return Plan(
         items=[item],
@@ -290,8 +322,9 @@ def store_refit(
 ) -> StoreOutcome:
     """Store the new model set (next version of its name), link it, queue its detect job."""
     refit = result["refit"]
+    manifest = item["manifest"]
     if "models" not in result:
-        job.result = {"refit": refit}
+        job.result = {"refit": refit, "manifest": manifest}
         return StoreOutcome(log=[f"no model set was made: {refit['reason']}"], failed=True)
     dataset = session.get(Dataset, job.params["dataset_id"])
     if dataset is None:
@@ -329,7 +362,23 @@ def store_refit(
         "model_set": {"id": found.id, "name": found.name, "version": found.version},
         "detect_job_id": detect.id,
         "refit": refit,
+        "manifest": manifest,
+        "export_job_id": manifest["export_job_id"],
     }
+    creator = session.get(User, job.created_by_id) if job.created_by_id is not None else None
+    record_event(
+        session=session,
+        user=creator,
+        action="refit",
+        dataset_id=dataset.id,
+        detail={
+            "job_id": job.id,
+            "model_set": job.result["model_set"],
+            "rows": manifest["rows_in_window"],
+            "selection_sha256": manifest["selection_sha256"],
+            "export_job_id": manifest["export_job_id"],
+        },
+    )
     after = refit["after"].get("mean_mm")
     before = refit["before"].get("mean_mm")
     return StoreOutcome(

@@ -41,13 +41,19 @@ def test_export_writes_accepted_detections_with_provenance(
     )
     assert export["status"] == "succeeded", export
     assert export["result"]["rows"] == 2
-    assert export["result"]["files"] == ["detections.csv", "detections.json", "dataset/"]
+    assert export["result"]["files"] == [
+        "detections.csv",
+        "detections.json",
+        "dataset/",
+        "manifest.json",
+    ]
 
     text = client.get(f"/api/v1/jobs/{export['id']}/files/detections.csv").text
     rows = list(csv.DictReader(io.StringIO(text)))
     assert len(rows) == 2
     assert {r["model_set"] for r in rows} == {"atlo v1"}
-    assert all(r["auto_verdict"] == "accepted" and r["consensus"] == "" for r in rows)
+    assert all(r["auto_verdict"] == "accepted" and r["consensus"] == "unreviewed" for r in rows)
+    assert {r["included_as"] for r in rows} == {"automatic"}
     document = client.get(f"/api/v1/jobs/{export['id']}/files/detections.json").json()
     assert document["provenance"]["model_set"]["name"] == "atlo"
     assert document["rows"][0]["detector_config"] == {"detector": "fake"}

@@ -8,14 +8,26 @@ import zipfile
 from fastapi import APIRouter, Response
 from fastapi.responses import FileResponse
 
-from app.api.deps import CurrentUser, EditableJob, JobDep, RunnerDep, SessionDep, SettingsDep
+from app.api.deps import (
+    CurrentUser,
+    EditableJob,
+    JobDep,
+    ReadableJobFiles,
+    RunnerDep,
+    SessionDep,
+    SettingsDep,
+)
 from app.core.errors import AppError
 from app.schemas import JobLogOut, JobOut
 from app.services.jobs import cancel_job, job_log, list_jobs, retry_job
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
 
-_EXPORT_FILES = {"detections.csv": "text/csv", "detections.json": "application/json"}
+_EXPORT_FILES = {
+    "detections.csv": "text/csv",
+    "detections.json": "application/json",
+    "manifest.json": "application/json",
+}
 
 
 @router.get("")
@@ -57,7 +69,7 @@ def retry(session: SessionDep, runner: RunnerDep, job: EditableJob) -> JobOut:
 
 
 @router.get("/{job_id}/files/dataset.zip", response_class=Response)
-def download_dataset_zip(job: JobDep, settings: SettingsDep) -> Response:
+def download_dataset_zip(job: ReadableJobFiles, settings: SettingsDep) -> Response:
     """The v1 dataset folder an export job wrote (with measurements.csv), as a zip."""
     folder = (job.result or {}).get("folder")
     root = None if folder is None else settings.data_dir / folder / "dataset"
@@ -76,8 +88,9 @@ def download_dataset_zip(job: JobDep, settings: SettingsDep) -> Response:
 
 
 @router.get("/{job_id}/files/{name}")
-def download(job: JobDep, settings: SettingsDep, name: str) -> FileResponse:
-    """A file an export job wrote (``detections.csv`` or ``detections.json``)."""
+def download(job: ReadableJobFiles, settings: SettingsDep, name: str) -> FileResponse:
+    """A file an export job wrote (``detections.csv``, ``detections.json``,
+    ``manifest.json``); for its creator, leads and admins (blind mode)."""
     folder = (job.result or {}).get("folder")
     path = (
         None if folder is None or name not in _EXPORT_FILES else settings.data_dir / folder / name
