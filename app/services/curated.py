@@ -160,7 +160,7 @@ def curated_selection(
             continue
         included_by[how] += 1
         judged = viewer is None or any(uid == viewer.id for uid, _, _ in given)
-        show = viewer is None or sees_all(viewer) or judged
+        show = viewer is None or sees_all(viewer) or judged or not given
         rows.append(
             _row(
                 detection,

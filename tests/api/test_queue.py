@@ -30,6 +30,18 @@ def test_acceptance_margin_is_the_worst_relative_threshold_distance() -> None:
     assert acceptance_margin({"acceptance_margin": -0.3}, rule) == -0.3
 
 
+def _review_all(client: TestClient, dataset_id: int) -> None:
+    """Set the dataset's policy to 'review every detection' as a lead, then log out."""
+    make_user(client, "lead", role="lead")
+    login(client, "lead")
+    response = client.put(
+        f"/api/v1/datasets/{dataset_id}/review-policy",
+        json={"required_verdicts": 2, "review_all": True},
+    )
+    assert response.status_code == 200, response.text
+    client.post("/api/v1/logout")
+
+
 def test_queue_orders_over_spec_then_near_boundary_then_far_rejections(client: TestClient) -> None:
     rows = add_detection_rows(client, poses=4, residual_mm=(2.0, 3.0, 12.0, 4.0))
     ids = rows["detection_ids"]  # auto verdicts: accepted, rejected, accepted, rejected
@@ -41,6 +53,11 @@ def test_queue_orders_over_spec_then_near_boundary_then_far_rejections(client: T
     make_user(client, "rev")
     login(client, "rev")
     queue = client.get("/api/v1/detections", params={"queue": True}).json()
+    # The default policy asks for review of what is over spec or rejected near the boundary.
+    assert [d["id"] for d in queue] == [ids[2], ids[3]]
+    _review_all(client, rows["dataset_id"])
+    login(client, "rev")
+    queue = client.get("/api/v1/detections", params={"queue": True}).json()
     assert [d["id"] for d in queue] == [ids[2], ids[3], ids[1], ids[0]]
     assert queue[0]["queue_reason"] == "over spec, unreviewed"
     assert (
@@ -50,18 +67,26 @@ def test_queue_orders_over_spec_then_near_boundary_then_far_rejections(client: T
     assert not queue[2]["near_boundary"]
 
 
-def test_queue_drops_reviewed_detections_unless_suspect(client: TestClient) -> None:
+def test_queue_keeps_a_detection_until_it_has_the_required_verdicts(client: TestClient) -> None:
     rows = add_detection_rows(client, poses=3, residual_mm=(12.0, 4.0, 2.0))
-    ids = rows["detection_ids"]
-    make_user(client, "rev")
-    login(client, "rev")
+    ids = rows["detection_ids"]  # over spec + accepted, rejected (margin unknown), accepted
+    make_user(client, "ann")
+    make_user(client, "bob")
+    login(client, "ann")
     for i in ids:
         client.post(f"/api/v1/detections/{i}/reviews", json={"verdict": "found"})
+    assert client.get("/api/v1/detections", params={"queue": True}).json() == []
+    login(client, "bob")
     queue = client.get("/api/v1/detections", params={"queue": True}).json()
-    # Over spec and rejected (no metrics: the margin is unknown) stay; the plain one goes.
-    assert [d["id"] for d in queue] == [ids[0], ids[1]]
-    mine = client.get("/api/v1/detections", params={"queue": True, "mine_unreviewed": True}).json()
-    assert mine == []
+    # Judged once by ann: bob's queue holds all three (one of two verdicts each), over spec first.
+    assert [d["id"] for d in queue] == [ids[0], ids[1], ids[2]]
+    assert queue[0]["queue_reason"] == "over spec, 1 of 2 verdicts"
+    assert queue[0]["consensus"] == "hidden"  # blind: bob has not judged it
+    client.post(f"/api/v1/detections/{ids[0]}/reviews", json={"verdict": "found"})
+    queue = client.get("/api/v1/detections", params={"queue": True}).json()
+    assert [d["id"] for d in queue] == [ids[1], ids[2]]
+    judged = client.get(f"/api/v1/detections/{ids[0]}").json()
+    assert judged["consensus"] == "agreed_found"
 
 
 def test_queue_filters_by_rig_data_set_and_metric_range(client: TestClient) -> None:
