@@ -85,7 +85,8 @@ def test_verdicts_carry_over_within_the_tolerance_only(client: TestClient) -> No
     assert [d["id"] for d in queue] == [far]
     assert queue[0]["queue_reason"] == (
         "rejected near the boundary, unreviewed, new work: the judged detection "
-        f"{rows['detection_ids'][1]} (atlo v1) of this pose is 0.70 px away, over the 0.5 px tolerance"
+        f"{rows['detection_ids'][1]} (atlo v1) of this pose is 0.70 px away, "
+        "over the 0.5 px tolerance"
     )
     audit = client.get(f"/api/v1/detections/{near}/audit").json()
     assert [(e["action"], e["detail"]["distance_px"]) for e in audit] == [("carry_over", 0.45)]
