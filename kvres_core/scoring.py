@@ -198,7 +198,12 @@ def _row(data_set: str, c: Counter[str]) -> ScoreRow:
     )
 
 
-def score_tables(records: Iterable[Sequence[object]], *, reviewer: str | None = None) -> ScoreTable:
+def score_tables(
+    records: Iterable[Sequence[object]],
+    *,
+    reviewer: str | None = None,
+    truth: Mapping[Hashable, str] | None = None,
+) -> ScoreTable:
     """KVRes Tables 1 and 2 per data set, by consensus or by one reviewer.
 
     Parameters
@@ -207,6 +212,9 @@ def score_tables(records: Iterable[Sequence[object]], *, reviewer: str | None = 
         One per detection; ``(data_set, pose_id)`` must be unique.
     reviewer : str, optional
         Judge by this reviewer's verdict only; by default by :func:`consensus`.
+    truth : mapping of pose_id to ``"found"`` or ``"not_found"``, optional
+        A settled manual verdict (a lead's adjudication) that replaces the consensus of those
+        detections; not used with ``reviewer``.
 
     Returns
     -------
@@ -231,6 +239,9 @@ def score_tables(records: Iterable[Sequence[object]], *, reviewer: str | None = 
         if reviewer is not None and reviewer in r.verdicts:
             given = [r.verdicts[reviewer]]
         manual = consensus(given)
+        if reviewer is None and truth is not None and r.pose_id in truth:
+            manual = truth[r.pose_id]
+            given = given or [manual]
         accepted = r.auto_verdict == "accepted"
         c["poses"] += 1
         c["found_automatic"] += accepted

@@ -1,9 +1,9 @@
 """What a user may know of the reviews of many detections at once (blind mode, in bulk).
 
-:func:`review_states` gives, per detection, the state the trend plot colours it by:
-``unreviewed``; ``found``, ``not_found`` or ``unsure`` (the consensus, ``unsure`` when the
-decisive verdicts tie or none was decisive); or ``hidden`` when others reviewed it and the
-user, a reviewer who has not, may not see their verdicts yet. :func:`verdicts_by_detection`
+:func:`review_states` gives, per detection, the state the trend plot colours it by: its
+consensus state (:data:`app.services.consensus.CONSENSUS_STATES`), or ``hidden`` when others
+reviewed it and the user, a reviewer who has not, may not see their verdicts yet.
+:func:`verdicts_by_detection`
 is the ``{detection: {reviewer: verdict}}`` map the scoring needs.
 """
 
@@ -14,12 +14,12 @@ from collections.abc import Iterable
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app.models import Review, User
-from kvres_core.scoring import consensus
+from app.models import Detection, Review, User
+from app.services.consensus import CONSENSUS_STATES, visible_consensus
 
 __all__ = ["REVIEW_STATES", "review_states", "verdicts_by_detection"]
 
-REVIEW_STATES = ("unreviewed", "found", "not_found", "unsure", "hidden")
+REVIEW_STATES = (*CONSENSUS_STATES, "hidden")
 
 
 def verdicts_by_detection(
@@ -41,14 +41,18 @@ def verdicts_by_detection(
 
 
 def review_states(*, session: Session, detection_ids: Iterable[int], user: User) -> dict[int, str]:
-    """The state of each detection as ``user`` may see it (module docstring)."""
-    verdicts = verdicts_by_detection(session=session, detection_ids=detection_ids)
-    states = {}
-    for detection_id, given in verdicts.items():
-        if not given:
-            states[detection_id] = "unreviewed"
-        elif user.role != "admin" and user.username not in given:
-            states[detection_id] = "hidden"
-        else:
-            states[detection_id] = consensus(given.values()) or "unsure"
-    return states
+    """The consensus state of each detection as ``user`` may see it (module docstring)."""
+    ids = list(detection_ids)
+    if not ids:
+        return {}
+    states = dict.fromkeys(ids, "unreviewed")
+    for start in range(0, len(ids), 500):
+        chunk = ids[start : start + 500]
+        for detection_id, state in session.execute(
+            select(Detection.id, Detection.consensus).where(Detection.id.in_(chunk))
+        ):
+            states[detection_id] = state
+    judged = set(session.scalars(select(Review.detection_id).where(Review.user_id == user.id)))
+    return {
+        i: visible_consensus(state, user=user, judged=i in judged) for i, state in states.items()
+    }

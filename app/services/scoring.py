@@ -6,8 +6,12 @@ automatic verdict, {reviewer: verdict})``; the statistics are :mod:`kvres_core.s
 confidence intervals, the disagreements to adjudicate). Poses without a data-set tag count
 under the dataset's name.
 
-Blind mode: the per-reviewer verdicts of a disagreement are shown to admins, and to a
-reviewer only on the detections they reviewed themselves.
+The consensus tables count a lead's standing adjudication as the manual verdict of its
+detection. Each disagreement carries its consensus state and, for leads and admins, the link
+to settle it on the adjudication page.
+
+Blind mode: the per-reviewer verdicts of a disagreement (and their counts) are shown to leads
+and admins, and to a reviewer only on the detections they reviewed themselves.
 """
 
 from __future__ import annotations
@@ -19,8 +23,9 @@ from typing import Any
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app.models import Dataset, Detection, Pose, User
-from app.services.judgement import verdicts_by_detection
+from app.models import Adjudication, Dataset, Detection, Pose, User
+from app.services.audit import sees_all
+from app.services.judgement import review_states, verdicts_by_detection
 from kvres_core.scoring import (
     KappaResult,
     ScoreRecord,
@@ -91,10 +96,13 @@ def scoring_report(
     """
     records, poses = score_records(session=session, dataset=dataset, model_set_id=model_set_id)
     reviewers = sorted({name for r in records for name in r.verdicts})
+    truth = _adjudicated(session, list(poses))
     report: dict[str, Any] = {
         "dataset_id": dataset.id,
         "model_set_id": model_set_id,
-        "consensus": _table(score_tables(records)),
+        "can_adjudicate": sees_all(user),
+        "adjudicated": len(truth),
+        "consensus": _table(score_tables(records, truth=truth)),
         "reviewers": reviewers,
         "per_reviewer": [_table(score_tables(records, reviewer=name)) for name in reviewers],
         "agreement": None,
@@ -109,10 +117,16 @@ def scoring_report(
             ],
             "overall": _kappa(matrix.overall),
         }
-    for d in disagreements(records):
+    listed = disagreements(records)
+    states = review_states(
+        session=session,
+        detection_ids=[int(d.pose_id) for d in listed],  # type: ignore[call-overload]
+        user=user,
+    )
+    for d in listed:
         detection_id = int(d.pose_id)  # type: ignore[call-overload]
         pose = poses[detection_id]
-        may_see = user.role == "admin" or user.username in d.verdicts
+        may_see = sees_all(user) or user.username in d.verdicts
         report["disagreements"].append(
             {
                 "detection_id": detection_id,
@@ -120,12 +134,37 @@ def scoring_report(
                 "sol": pose.sol,
                 "data_set": d.data_set,
                 "auto_verdict": d.auto_verdict,
-                "n_found": d.n_found,
-                "n_not_found": d.n_not_found,
-                "n_unsure": d.n_unsure,
-                "consensus": d.consensus,
-                "contest": d.contest,
+                "n_found": d.n_found if may_see else None,
+                "n_not_found": d.n_not_found if may_see else None,
+                "n_unsure": d.n_unsure if may_see else None,
+                "consensus": d.consensus if may_see else None,
+                "state": states[detection_id],
+                "contest": d.contest if may_see else None,
                 "verdicts": dict(d.verdicts) if may_see else None,
+                "adjudication_url": _adjudication_url(dataset, model_set_id, detection_id)
+                if sees_all(user)
+                else None,
             }
         )
     return report
+
+
+def _adjudicated(session: Session, detection_ids: list[int]) -> dict[Any, str]:
+    """The standing adjudications of the detections: ``{detection id: verdict}``."""
+    out: dict[Any, str] = {}
+    for start in range(0, len(detection_ids), 500):
+        for detection_id, verdict in session.execute(
+            select(Adjudication.detection_id, Adjudication.verdict).where(
+                Adjudication.detection_id.in_(detection_ids[start : start + 500]),
+                Adjudication.active,
+            )
+        ):
+            out[detection_id] = verdict
+    return out
+
+
+def _adjudication_url(dataset: Dataset, model_set_id: int, detection_id: int) -> str:
+    return (
+        f"/adjudication?dataset_id={dataset.id}&model_set_id={model_set_id}"
+        f"&detection={detection_id}"
+    )

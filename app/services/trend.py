@@ -1,7 +1,8 @@
 """Residual trend (KVRes Figs. 5-12): residual length against sol, one panel per model set.
 
 Each panel holds the points of one camera model set (a detection with a residual: its sol,
-length in mm, resolution, data-set tag and review state) and their summary: count, mean,
+length in mm, resolution, data-set tag, consensus state as the user may see it, and whether
+the acceptance rule rejected it) and their summary: count, mean,
 median and share over the spec (:func:`kvres_core.residuals.summarize`).
 """
 
@@ -44,7 +45,7 @@ def residual_trend(
     dict
         ``spec_mm`` and ``panels``: a list of ``{"model_set": {id, name, version, rig_id},
         "points": [{detection_id, pose_id, pose_key, sol, residual_mm, resolution, data_set,
-        state}], "summary": {count, mean_mm, median_mm, frac_over_spec, ...}}``.
+        state, auto_rejected}], "summary": {count, mean_mm, median_mm, frac_over_spec, ...}}``.
     """
     spec_mm = DEFAULT_SPEC_MM
     if dataset_id is not None:
@@ -56,7 +57,7 @@ def residual_trend(
         if model_set is None:
             continue
         query = (
-            select(Detection.id, Pose, Residual.residual_mm)
+            select(Detection.id, Pose, Residual.residual_mm, Detection.auto_verdict)
             .join(Pose, Pose.id == Detection.pose_id)
             .join(Residual, Residual.detection_id == Detection.id)
             .where(Detection.model_set_id == model_set_id)
@@ -87,8 +88,9 @@ def residual_trend(
                 "resolution": pose.resolution,
                 "data_set": pose.data_set,
                 "state": states[detection_id],
+                "auto_rejected": auto_verdict == "rejected",
             }
-            for detection_id, pose, residual_mm in rows
+            for detection_id, pose, residual_mm, auto_verdict in rows
         ]
         summary = summarize([float(r[2]) for r in rows], spec_mm=spec_mm)
         panels.append(

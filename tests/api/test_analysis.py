@@ -20,10 +20,11 @@ def test_summary_gives_headline_residuals_and_review_counts(client: TestClient) 
     assert pair["summary"]["median_mm"] == 4.0
     assert pair["summary"]["mean_mm"] == 6.0
     assert abs(pair["summary"]["frac_over_spec"] - 1 / 3) < 1e-12
-    assert pair["review"] == {"queue": 3, "over_spec": 1, "near_boundary": 1, "mine": 3}
-    _review(client, rows["detection_ids"][2], "found")
+    # The default policy asks two verdicts of what is over spec or rejected near the boundary.
+    assert pair["review"] == {"queue": 2, "over_spec": 1, "near_boundary": 1, "mine": 2}
+    _review(client, rows["detection_ids"][2], "found")  # begun: it now needs a second verdict
     pair = client.get("/api/v1/summary").json()["pairs"][0]
-    assert pair["review"]["mine"] == 2
+    assert (pair["review"]["queue"], pair["review"]["mine"]) == (3, 2)
 
 
 def test_trend_panels_hold_points_by_sol_with_review_states(client: TestClient) -> None:
@@ -37,7 +38,8 @@ def test_trend_panels_hold_points_by_sol_with_review_states(client: TestClient) 
     assert trend["spec_mm"] == 10.0
     (panel,) = trend["panels"]
     assert [p["sol"] for p in panel["points"]] == [0, 10, 20]
-    assert [p["state"] for p in panel["points"]] == ["not_found", "unreviewed", "unreviewed"]
+    assert [p["state"] for p in panel["points"]] == ["pending", "unreviewed", "unreviewed"]
+    assert [p["auto_rejected"] for p in panel["points"]] == [False, True, False]
     assert panel["summary"]["count"] == 3 and panel["summary"]["median_mm"] == 4.0
     login(client, "bob")  # blind: bob sees that someone reviewed it, not what they said
     panel = client.get("/api/v1/trend", params=params).json()["panels"][0]

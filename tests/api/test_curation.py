@@ -299,3 +299,55 @@ def test_audit_history_is_append_only(client: TestClient, detected: dict[str, An
         session.delete(event)
         with pytest.raises(AuditLocked, match="append-only"):
             session.flush()
+
+
+def test_scoring_counts_the_adjudication_as_the_manual_verdict(
+    client: TestClient, detected: dict[str, Any]
+) -> None:
+    disputed = detected["ids"][0]
+    _judge(client, "ann", disputed, "found")
+    _judge(client, "bob", disputed, "not_found")
+    url = f"/api/v1/datasets/{detected['dataset_id']}/scoring"
+    params = {"model_set_id": detected["model_set_id"]}
+    login(client, "lea")
+    report = client.get(url, params=params).json()
+    assert report["consensus"]["total"]["undecided"] == 1
+    (row,) = report["disagreements"]
+    assert row["state"] == "disputed"
+    assert row["adjudication_url"] == (
+        f"/adjudication?dataset_id={detected['dataset_id']}"
+        f"&model_set_id={detected['model_set_id']}&detection={disputed}"
+    )
+    client.post(
+        f"/api/v1/detections/{disputed}/adjudication",
+        json={"verdict": "not_found", "reason": "the turret edge, not the plate"},
+    )
+    total = client.get(url, params=params).json()["consensus"]["total"]
+    # Accepted by the detector, settled as not found: a false positive now, not undecided.
+    assert (total["undecided"], total["false_positives"], total["found_manual"]) == (0, 1, 0)
+    login(client, "ann")  # ann judged it: she sees the state, but no link (not a lead)
+    (row,) = client.get(url, params=params).json()["disagreements"]
+    assert row["state"] == "adjudicated_not_found" and row["adjudication_url"] is None
+
+
+def test_trend_colours_disputed_as_disputed_and_hides_it_from_the_blind(
+    client: TestClient, detected: dict[str, Any]
+) -> None:
+    disputed, agreed, _ = detected["ids"]
+    _judge(client, "ann", disputed, "found")
+    _judge(client, "bob", disputed, "not_found")
+    _judge(client, "ann", agreed, "found")
+    _judge(client, "bob", agreed, "found")
+    params = {"model_set_id": detected["model_set_id"], "dataset_id": detected["dataset_id"]}
+    login(client, "lea")
+    points = client.get("/api/v1/trend", params=params).json()["panels"][0]["points"]
+    states = {p["detection_id"]: p["state"] for p in points}
+    assert states == {
+        disputed: "disputed",
+        agreed: "agreed_found",
+        detected["ids"][2]: "unreviewed",
+    }
+    make_user(client, "cyd")
+    login(client, "cyd")
+    points = client.get("/api/v1/trend", params=params).json()["panels"][0]["points"]
+    assert {p["state"] for p in points if p["detection_id"] != detected["ids"][2]} == {"hidden"}
