@@ -36,6 +36,7 @@ _NAV = (
     ("review", "/review", "Review queue"),
     ("trend", "/trend", "Residual trend"),
     ("scoring", "/scoring", "Scoring"),
+    ("adjudication", "/adjudication", "Adjudication"),
     ("refit", "/refit", "HIPS refit"),
     ("compare", "/compare", "Compare sets"),
     ("diagnosis", "/diagnosis", "Diagnosis"),
@@ -124,4 +125,5 @@ add_pages(
     scoring="/scoring",
     export="/export",
     diagnosis="/diagnosis",
+    adjudication="/adjudication",
 )

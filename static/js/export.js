@@ -18,7 +18,8 @@
     fillTable(document.getElementById("exports-table"), jobs.map((j) => {
       const files = j.status === "succeeded" ? [
         el("a", { href: `/api/v1/jobs/${j.id}/files/detections.csv`, download: "" }, "CSV"), " · ",
-        el("a", { href: `/api/v1/jobs/${j.id}/files/detections.json`, download: "" }, "JSON"),
+        el("a", { href: `/api/v1/jobs/${j.id}/files/detections.json`, download: "" }, "JSON"), " · ",
+        el("a", { href: `/api/v1/jobs/${j.id}/files/manifest.json`, download: "" }, "manifest"),
         ...((j.result && j.result.files || []).includes("dataset/") ? [" · ", el("a", { href: `/api/v1/jobs/${j.id}/files/dataset.zip`, download: "" }, "v1 dataset (zip)")] : []),
       ] : [j.error || ""];
       return el("tr", { "data-job": j.id }, el("td", { class: "num" }, j.id), el("td", {}, datasets[j.params.dataset_id] || j.params.dataset_id),

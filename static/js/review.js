@@ -243,7 +243,7 @@
     document.getElementById("viewer").dataset.detection = d.id;
     document.getElementById("pose-title").textContent = `Sol ${d.sol} · pose ${d.pose_key} · ${d.fiducial}`;
     document.getElementById("pose-sub").replaceChildren(
-      `detection ${d.id} · ${d.resolution} resolution · data set ${d.data_set || "–"} · `, pill(d.auto_verdict || "not detected", d.auto_verdict),
+      `detection ${d.id} · ${d.resolution} resolution · data set ${d.data_set || "–"} · `, pill(d.auto_verdict || "not detected", d.auto_verdict), " ", pill(d.consensus.replaceAll("_", " "), d.consensus),
       d.queue_reason ? el("span", { class: "muted" }, " " + d.queue_reason) : null);
     drawCamera("left", d, overlays.left);
     drawCamera("right", d, overlays.right);

@@ -1,5 +1,6 @@
-/* Scoring: KVRes Tables 1 and 2 per data set (consensus or one reviewer), agreement, and the
-   disagreements to adjudicate. */
+/* Scoring: KVRes Tables 1 and 2 per data set (consensus or one reviewer; a lead's adjudication
+   counts as the manual verdict), agreement, and the disagreements, linked to the adjudication
+   page for leads. */
 "use strict";
 (() => {
   const { api, el, num, pct, query, fillTable, fillForm, pill } = KV;
@@ -53,8 +54,10 @@
     fillTable(document.getElementById("disagreements"), report.disagreements.map((d) => el("tr", {},
       el("td", {}, el("a", { href: "/review" + query({ detection: d.detection_id, queue: "", mine_unreviewed: "" }) }, d.pose_key)),
       cell(d.sol), el("td", {}, d.data_set), el("td", {}, pill(d.auto_verdict || "none", d.auto_verdict)),
-      cell(d.n_found), cell(d.n_not_found), cell(d.n_unsure),
-      el("td", {}, d.verdicts ? Object.entries(d.verdicts).map(([k, v]) => `${k}: ${v}`).join(", ") : "hidden (blind)"))));
+      cell(d.n_found ?? "–"), cell(d.n_not_found ?? "–"), cell(d.n_unsure ?? "–"),
+      el("td", {}, d.verdicts ? Object.entries(d.verdicts).map(([k, v]) => `${k}: ${v}`).join(", ") : "hidden (blind)"),
+      el("td", {}, pill(d.state.replaceAll("_", " "), d.state)),
+      el("td", {}, d.adjudication_url ? el("a", { href: d.adjudication_url, class: "settle" }, d.state.startsWith("adjudicated") ? "review the settlement" : "settle") : ""))));
     document.getElementById("disagreements-empty").hidden = report.disagreements.length > 0;
   }
 

@@ -1,10 +1,12 @@
 /* Residual trend (KVRes Figs. 5-12): residual length vs sol, one uPlot panel per model set,
-   points coloured by review state, the 10 mm spec line; click a point to open its pose. */
+   points coloured by consensus state (a ring marks the automatically rejected), the 10 mm spec
+   line; click a point to open its pose. */
 "use strict";
 (() => {
   const { api, el, num, pct, query, formParams, fillForm } = KV;
   const form = document.getElementById("trend-filters");
-  const STATES = ["unreviewed", "found", "not_found", "unsure", "hidden"];
+  const STATES = ["unreviewed", "pending", "agreed_found", "agreed_not_found", "unsure", "disputed",
+    "adjudicated_found", "adjudicated_not_found", "hidden"];
   const css = getComputedStyle(document.documentElement);
   const colour = (s) => css.getPropertyValue("--" + s).trim();
   const plots = [];
@@ -19,7 +21,8 @@
   function panel(data, spec) {
     const pts = data.points;
     const xs = pts.map((p) => p.sol);
-    const series = STATES.map((s) => pts.map((p) => (p.state === s ? p.residual_mm : null)));
+    const series = [...STATES.map((s) => pts.map((p) => (p.state === s ? p.residual_mm : null))),
+      pts.map((p) => (p.auto_rejected ? p.residual_mm : null))];
     const box = el("div", { class: "card panel", "data-model-set": data.model_set.id });
     const s = data.summary;
     box.append(
@@ -47,7 +50,9 @@
       axes: [{ label: "sol", stroke: "#4a5566", grid: { stroke: "#eef1f5" } },
         { label: "residual (mm)", stroke: "#4a5566", grid: { stroke: "#eef1f5" } }],
       series: [{}, ...STATES.map((st) => ({ label: st, stroke: colour(st), fill: colour(st), paths: () => null,
-        points: { show: true, size: 7, stroke: colour(st), fill: colour(st) } }))],
+        points: { show: true, size: 7, stroke: colour(st), fill: colour(st) } })),
+      { label: "auto_rejected", stroke: colour("auto_rejected"), paths: () => null,
+        points: { show: true, size: 13, width: 1.5, stroke: colour("auto_rejected"), fill: "rgba(0,0,0,0)" } }],
       hooks: { draw: [(u) => {
         const y = u.valToPos(spec, "y", true);
         const { ctx } = u; ctx.save(); ctx.strokeStyle = colour("over"); ctx.setLineDash([6, 4]); ctx.lineWidth = 1.5;

@@ -129,7 +129,7 @@ def test_export_dataset_zip_holds_the_v1_folder(client: TestClient, tmp_path: Pa
     assert len(measurements.decode().strip().splitlines()) == 1 + 2 * 2
 
 
-NAV_PAGES = ["/refit", "/compare", "/diagnosis"]
+NAV_PAGES = ["/refit", "/compare", "/diagnosis", "/adjudication"]
 
 
 @pytest.mark.parametrize("path", NAV_PAGES)
@@ -152,6 +152,7 @@ def test_nav_links_every_page_and_each_renders(client: TestClient) -> None:
         "/review",
         "/trend",
         "/scoring",
+        "/adjudication",
         "/refit",
         "/compare",
         "/diagnosis",

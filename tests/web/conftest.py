@@ -4,7 +4,7 @@ The browser is the system's (Debian's ``chromium``; Playwright never downloads o
 it the tests skip, saying why, except under ``CI=true`` where a missing browser fails.
 The server gets a fresh data folder with a small v1 dataset (four poses whose plate is in
 view of both cameras, positions from measurements.csv), ingested and detected through the API
-before the tests start.
+before the tests start, with a review policy that asks two verdicts of every detection.
 """
 
 from __future__ import annotations
@@ -189,6 +189,12 @@ def live_server(
         ).json()
         detected = _wait_job(admin, url, job["id"])
         assert detected["status"] == "succeeded", detected
+        # Every detection needs two verdicts, so each reviewer's queue starts with all four.
+        policy = admin.put(
+            f"{url}/api/v1/datasets/{dataset_id}/review-policy",
+            json={"required_verdicts": 2, "review_all": True},
+        )
+        policy.raise_for_status()
         yield LiveServer(url, dataset_id, model_set_id, admin)
     finally:
         admin.close()
