@@ -23,6 +23,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from app.core.config import Settings
 from app.core.db import make_engine, make_session_factory, session_scope, upgrade_database
+from app.demo_curation import seed_demo_verdicts
 from app.jobs.kinds import JOB_KINDS
 from app.models import Dataset, Job
 from app.services.jobs import create_job
@@ -45,9 +46,11 @@ DEMO_ACCOUNTS: tuple[tuple[str, str, str], ...] = (
     ("demo", "kvres-demo", "reviewer"),
     ("admin", "kvres-admin", "admin"),
     ("demo2", "kvres-demo2", "reviewer"),
+    ("lead", "kvres-lead", "lead"),
 )
 """(username, password, role) of the accounts the demo creates: two reviewers, so that the
-scoring page's agreement section can be tried by reviewing as both."""
+scoring page's agreement section can be tried by reviewing as both, and a lead, who settles
+their disagreements on the adjudication page."""
 
 
 @dataclass(frozen=True)
@@ -174,10 +177,16 @@ def queue_detections(
     return queued
 
 
+def _queue_and_seed_verdicts(settings: Settings, ingest_job_ids: Sequence[int]) -> None:
+    seed_demo_verdicts(settings, queue_detections(settings, ingest_job_ids))
+
+
 def start_follow_up(settings: Settings, seed: DemoSeed) -> threading.Thread:
-    """Run :func:`queue_detections` in a daemon thread (the server runs meanwhile)."""
+    """Run :func:`queue_detections`, then the demo reviewers' verdicts
+    (:func:`app.demo_curation.seed_demo_verdicts`), in a daemon thread (the server runs
+    meanwhile)."""
     thread = threading.Thread(
-        target=queue_detections,
+        target=_queue_and_seed_verdicts,
         args=(settings, seed.ingest_job_ids),
         name="kvres-demo-seed",
         daemon=True,
