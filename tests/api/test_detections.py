@@ -23,17 +23,22 @@ def test_queue_orders_most_suspect_first(client: TestClient) -> None:
     assert first["residual"]["over_spec"] is True
 
 
-def test_queue_drops_reviewed_detections_within_spec(client: TestClient) -> None:
+def test_queue_drops_what_the_reviewer_judged_and_keeps_it_for_the_next(
+    client: TestClient,
+) -> None:
     # residuals 12 (over spec), 4 (auto rejected), 2 (auto accepted)
     rows = add_detection_rows(client, poses=3, residual_mm=(12.0, 4.0, 2.0))
     make_user(client, "rev")
+    make_user(client, "rev2")
     login(client, "rev")
     for detection_id in rows["detection_ids"]:
         client.post(f"/api/v1/detections/{detection_id}/reviews", json={"verdict": "found"})
-    queue = client.get("/api/v1/detections", params={"queue": True}).json()
-    assert [d["residual"]["residual_mm"] for d in queue] == [12.0, 4.0]
+    assert client.get("/api/v1/detections", params={"queue": True}).json() == []
     mine = client.get("/api/v1/detections", params={"mine_unreviewed": True}).json()
     assert mine == []
+    login(client, "rev2")  # each has one verdict of the two the default policy asks for
+    queue = client.get("/api/v1/detections", params={"queue": True}).json()
+    assert [d["residual"]["residual_mm"] for d in queue] == [12.0, 4.0, 2.0]
 
 
 def test_queue_filters_by_sol_and_residual(client: TestClient) -> None:
