@@ -390,7 +390,7 @@ class AuditEvent(Base):
     """One entry of the append-only curation history: who did what, when.
 
     ``action``: ``review``, ``carry_over``, ``adjudicate``, ``reopen``, ``policy``,
-    ``export``, ``refit``. Dataset and detection are plain ids (no foreign keys), so the
+    ``export``, ``refit``, ``role``. Dataset and detection are plain ids (no foreign keys), so the
     history outlives what it describes; rows are never updated or deleted.
     """
 

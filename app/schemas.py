@@ -61,6 +61,10 @@ class UserOut(_Orm):
     role: str
 
 
+class RoleIn(BaseModel):
+    role: Literal["reviewer", "lead", "admin"]
+
+
 class SessionOut(BaseModel):
     """Who is logged in (None before login) and the CSRF token to send back."""
 

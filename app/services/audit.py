@@ -1,9 +1,9 @@
 """The curation history: one append-only table of who did what, when.
 
 Every verdict, carried-over verdict, adjudication, reopened adjudication, policy change,
-export and refit adds one :class:`~app.models.AuditEvent`; nothing ever changes or removes
-one (the ORM refuses to: :func:`_refuse_change`). Reading it applies blind mode: a reviewer
-sees another reviewer's verdict events only on detections they judged themselves.
+export, refit and role change adds one :class:`~app.models.AuditEvent`; nothing ever changes
+or removes one (the ORM refuses to: :func:`_refuse_change`). Reading it applies blind mode: a
+reviewer sees another reviewer's verdict events only on detections they judged themselves.
 """
 
 from __future__ import annotations
@@ -17,7 +17,16 @@ from app.models import AuditEvent, Review, User, utcnow
 
 __all__ = ["AUDIT_ACTIONS", "AuditLocked", "audit_history", "record_event", "sees_all"]
 
-AUDIT_ACTIONS = ("review", "carry_over", "adjudicate", "reopen", "policy", "export", "refit")
+AUDIT_ACTIONS = (
+    "review",
+    "carry_over",
+    "adjudicate",
+    "reopen",
+    "policy",
+    "export",
+    "refit",
+    "role",
+)
 _VERDICT_ACTIONS = frozenset({"review", "carry_over", "adjudicate", "reopen"})
 
 

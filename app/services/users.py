@@ -8,8 +8,9 @@ from sqlalchemy.orm import Session
 from app.core.errors import AppError
 from app.core.security import hash_password, verify_password
 from app.models import User
+from app.services.audit import record_event
 
-__all__ = ["ROLES", "authenticate", "create_user", "get_user_by_name"]
+__all__ = ["ROLES", "authenticate", "create_user", "get_user_by_name", "set_role"]
 
 ROLES = ("reviewer", "lead", "admin")
 
@@ -35,6 +36,22 @@ def create_user(*, session: Session, username: str, password: str, role: str) ->
     user = User(username=username, password_hash=hash_password(password), role=role)
     session.add(user)
     session.flush()
+    return user
+
+
+def set_role(*, session: Session, user: User, role: str, by: User) -> User:
+    """Give ``user`` another role (e.g. ``lead``, who adjudicates); kept in the history."""
+    if role not in ROLES:
+        raise ValueError(f"role must be one of {ROLES}, got {role!r}")
+    before, user.role = user.role, role
+    session.flush()
+    record_event(
+        session=session,
+        user=by,
+        action="role",
+        dataset_id=None,
+        detail={"user": user.username, "before": before, "after": role},
+    )
     return user
 
 

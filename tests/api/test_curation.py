@@ -18,7 +18,7 @@ from fastapi.testclient import TestClient
 from sqlalchemy import select
 
 from app.core.config import Settings
-from app.models import AuditEvent
+from app.models import AuditEvent, User
 from app.services.audit import AuditLocked
 from app.services.consensus import consensus_state
 from tests.api.conftest import make_settings
@@ -351,3 +351,25 @@ def test_trend_colours_disputed_as_disputed_and_hides_it_from_the_blind(
     login(client, "cyd")
     points = client.get("/api/v1/trend", params=params).json()["panels"][0]["points"]
     assert {p["state"] for p in points if p["detection_id"] != detected["ids"][2]} == {"hidden"}
+
+
+def test_an_admin_makes_a_reviewer_a_lead_who_may_then_adjudicate(
+    client: TestClient, detected: dict[str, Any]
+) -> None:
+    disputed = detected["ids"][0]
+    _judge(client, "ann", disputed, "found")
+    _judge(client, "bob", disputed, "not_found")
+    make_user(client, "cyd")
+    with sessions(client)() as session:
+        cyd = session.scalars(select(User).where(User.username == "cyd")).one().id
+    login(client, "bob")
+    refused = client.put(f"/api/v1/users/{cyd}/role", json={"role": "lead"})
+    assert refused.status_code == 403
+    login(client, "ada")
+    response = client.put(f"/api/v1/users/{cyd}/role", json={"role": "lead"})
+    assert response.status_code == 200 and response.json()["role"] == "lead"
+    login(client, "cyd")
+    settled = client.post(
+        f"/api/v1/detections/{disputed}/adjudication", json={"verdict": "found", "reason": "ok"}
+    )
+    assert settled.status_code == 201, settled.text
