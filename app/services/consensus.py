@@ -46,6 +46,7 @@ __all__ = [
     "TO_ADJUDICATE",
     "Policy",
     "consensus_state",
+    "policies",
     "policy_of",
     "policy_requires",
     "recompute_consensus",
@@ -144,6 +145,7 @@ def policy_of(*, session: Session, dataset_id: int) -> Policy:
 
 
 def policies(*, session: Session, dataset_ids: Iterable[int]) -> dict[int, Policy]:
+    """The policies of the datasets, by id."""
     ids = set(dataset_ids)
     rows = {r.dataset_id: r for r in session.scalars(select(ReviewPolicy))} if ids else {}
     return {i: _policy(rows.get(i)) for i in ids}

@@ -51,6 +51,12 @@ MODULES = [
     "app.services.trend",
     "app.web.pages",
     "app.web.refit_pages",
+    "app.demo_curation",
+    "app.services.adjudication",
+    "app.services.audit",
+    "app.services.carry_over",
+    "app.services.consensus",
+    "app.services.curated",
 ]
 
 
