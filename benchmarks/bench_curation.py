@@ -1,7 +1,7 @@
 """Time the curation queries on an SQLite database of N detections; print a table with the
 cost over a plain listing of the same detections (the baseline, ratio 1).
 
-    .venv/bin/python benchmarks/bench_curation.py [--detections 2000 8000] [--repeats 3]
+    .venv/bin/python benchmarks/bench_curation.py [--detections 1000 4000] [--repeats 3]
 
 One dataset, one model set, one detection per pose with a residual (every tenth over the
 spec, every fourth rejected), two reviewers who judged half of them (a tenth disputed). Rows:
@@ -154,7 +154,7 @@ def _rows(session: Session, n: int, repeats: int) -> list[tuple[str, float]]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--detections", type=int, nargs="+", default=[2000, 8000])
+    parser.add_argument("--detections", type=int, nargs="+", default=[1000, 4000])
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args(argv)
     out = sys.stdout

@@ -33,7 +33,7 @@ from collections import Counter, defaultdict
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass
 
-from sqlalchemy import select
+from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
 from app.models import Adjudication, Detection, Pose, Review, ReviewPolicy, User, utcnow
@@ -186,7 +186,7 @@ def recompute_consensus(*, session: Session, detection_ids: Iterable[int]) -> di
 def _recompute_chunk(session: Session, ids: list[int]) -> dict[int, str]:
     rows = list(
         session.execute(
-            select(Detection, Pose.dataset_id)
+            select(Detection.id, Detection.consensus, Pose.dataset_id)
             .join(Pose, Pose.id == Detection.pose_id)
             .where(Detection.id.in_(ids))
         )
@@ -204,18 +204,23 @@ def _recompute_chunk(session: Session, ids: list[int]) -> dict[int, str]:
             )
         )
     }
-    by_dataset = policies(session=session, dataset_ids={d for _, d in rows})
-    out = {}
-    for detection, dataset_id in rows:
+    by_dataset = policies(session=session, dataset_ids={d for _, _, d in rows})
+    out: dict[int, str] = {}
+    changed: dict[str, list[int]] = defaultdict(list)
+    for detection_id, stored, dataset_id in rows:
         state = consensus_state(
-            verdicts.get(detection.id, []),
+            verdicts.get(detection_id, []),
             required=by_dataset[dataset_id].required_verdicts,
-            adjudicated=adjudicated.get(detection.id),
+            adjudicated=adjudicated.get(detection_id),
         )
-        if detection.consensus != state:
-            detection.consensus = state
-        out[detection.id] = state
-    session.flush()
+        if stored != state:
+            changed[state].append(detection_id)
+        out[detection_id] = state
+    for state, changed_ids in changed.items():
+        # An ORM-enabled UPDATE: loaded Detection objects get the new state too.
+        session.execute(
+            update(Detection).where(Detection.id.in_(changed_ids)).values(consensus=state)
+        )
     return out
 
 
