@@ -4,7 +4,8 @@ By default a detection is selected when its consensus is ``agreed_found`` or
 ``adjudicated_found`` or, where the dataset's review policy lets an automatic acceptance
 suffice (the detection is not one the policy says must be reviewed: by default not over the
 spec and not rejected near the boundary), when the acceptance rule accepted it and no reviewer
-(and no lead) said ``not_found``. It also needs a detected image position.
+challenged it (every verdict, if any, is ``found``: a ``not_found`` or an ``unsure`` sends it
+to the reviewers and the lead instead). It also needs a detected image position.
 
 The export and the refit call the same :func:`curated_selection`, so a refit uses exactly
 what an export of the same dataset and model set holds; the manifest's ``selection_sha256``
@@ -79,7 +80,7 @@ def _included_as(
         policy.auto_accept_suffices
         and detection.auto_verdict == "accepted"
         and not policy_requires(policy, over_spec=over, near_boundary=near)
-        and "not_found" not in verdicts
+        and all(v == "found" for v in verdicts)
         and detection.consensus != "adjudicated_not_found"
     ):
         return "automatic"
@@ -209,7 +210,8 @@ def _manifest(
             "version": None if rule is None else rule.version,
         },
         "selection_rule": "consensus agreed_found or adjudicated_found; or, where the policy "
-        "lets automatic acceptance suffice, accepted by the rule and rejected by no reviewer",
+        "lets automatic acceptance suffice, accepted by the rule and challenged by no reviewer "
+        "(no not_found or unsure verdict)",
         "counts": counts,
         "included_by": {k: included_by.get(k, 0) for k in INCLUDED_AS},
         "rows": len(rows),

@@ -373,3 +373,21 @@ def test_an_admin_makes_a_reviewer_a_lead_who_may_then_adjudicate(
         f"/api/v1/detections/{disputed}/adjudication", json={"verdict": "found", "reason": "ok"}
     )
     assert settled.status_code == 201, settled.text
+
+
+def test_a_detection_both_reviewers_doubt_stays_out_until_settled(
+    client: TestClient, detected: dict[str, Any]
+) -> None:
+    doubted = detected["ids"][1]  # auto-accepted, within spec: automatic acceptance would do
+    _judge(client, "ann", doubted, "unsure")
+    _judge(client, "bob", doubted, "unsure")
+    login(client, "lea")
+    assert client.get(f"/api/v1/detections/{doubted}").json()["consensus"] == "unsure"
+    job = _export(client, detected)
+    assert doubted not in _exported_ids(client, job)
+    assert job["result"]["counts"]["unsure"] == {"included": 0, "excluded": 1}
+    client.post(
+        f"/api/v1/detections/{doubted}/adjudication",
+        json={"verdict": "found", "reason": "checked at full resolution"},
+    )
+    assert doubted in _exported_ids(client, _export(client, detected))
