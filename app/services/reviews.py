@@ -11,7 +11,6 @@ verdict reopens a standing adjudication; the detection's consensus is recomputed
 
 from __future__ import annotations
 
-from collections import Counter
 from typing import Literal
 
 from sqlalchemy import select
@@ -26,7 +25,6 @@ from app.services.consensus import recompute_consensus
 __all__ = [
     "VERDICTS",
     "Verdict",
-    "consensus",
     "review_detection",
     "review_history",
     "reviews_of",
@@ -130,14 +128,3 @@ def review_history(*, session: Session, detection: Detection) -> list[ReviewEven
             .order_by(ReviewEvent.id)
         )
     )
-
-
-def consensus(reviews: list[Review]) -> str | None:
-    """The majority verdict, ignoring ``unsure``; None when there is none or a tie."""
-    counts = Counter(r.verdict for r in reviews if r.verdict != "unsure")
-    if not counts:
-        return None
-    (first, n1), *rest = counts.most_common()
-    if rest and rest[0][1] == n1:
-        return None
-    return first
