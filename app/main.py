@@ -23,6 +23,7 @@ from app.core.errors import AppError, app_error_handler
 from app.jobs.base import JobContext
 from app.jobs.kinds import JOB_KINDS
 from app.jobs.runner import JobRunner
+from app.web.api_docs import router as api_docs_router
 from app.web.pages import STATIC_DIR
 from app.web.pages import router as pages_router
 from app.web.refit_pages import router as refit_pages_router
@@ -80,6 +81,8 @@ def create_app(settings: Settings | None = None, *, executor: Executor | None = 
         version=__version__,
         summary="Kinematic-vision residuals: review, score and curate fiducial detections.",
         lifespan=lifespan,
+        docs_url=None,
+        redoc_url=None,
     )
     app.add_middleware(
         SessionMiddleware,
@@ -93,6 +96,7 @@ def create_app(settings: Settings | None = None, *, executor: Executor | None = 
     app.include_router(api_router, prefix="/api/v1")
     app.include_router(pages_router)
     app.include_router(refit_pages_router)
+    app.include_router(api_docs_router)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
     return app
 

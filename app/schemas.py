@@ -151,6 +151,10 @@ class ReviewIn(BaseModel):
     comment: str = Field(default="", max_length=4000)
 
 
+class ReviewUndoIn(BaseModel):
+    version: int = Field(ge=1, description="the version of your review to undo")
+
+
 class ReviewOut(_Orm):
     id: int
     detection_id: int
@@ -172,6 +176,17 @@ class ReviewEventOut(_Orm):
     verdict: str
     comment: str
     created_at: dt.datetime
+
+
+class MetricCheckOut(BaseModel):
+    """One threshold of the acceptance rule against one camera's (or both cameras') value."""
+
+    name: str
+    side: Literal["left", "right", "both"]
+    sense: Literal["min", "max"]
+    threshold: float
+    value: float | None = Field(description="None when the metric is not a finite number")
+    passes: bool
 
 
 class DetectionOut(_Orm):
@@ -207,6 +222,16 @@ class DetectionOut(_Orm):
     my_verdict: str | None = None
     reviews: list[ReviewOut] | None = Field(
         description="the reviews the user may see (blind mode: None until they gave theirs)"
+    )
+    rig: str = Field(default="", description="the rover (rig) of the pose")
+    dataset: str = Field(default="", description="the dataset's name")
+    model_set: str = Field(default="", description="the camera model set's name")
+    model_set_version: int = 1
+    checks: list[MetricCheckOut] = Field(
+        default_factory=list, description="each threshold of the acceptance rule, with the value"
+    )
+    rejected_by: list[str] = Field(
+        default_factory=list, description="the rules a rejected detection fails"
     )
 
 

@@ -31,6 +31,9 @@ ERRORS: dict[str, ErrorSpec] = {
     "forbidden_edit": ErrorSpec(403, "only its creator or an admin may change {what} {id}"),
     "not_found": ErrorSpec(404, "{what} {id} not found"),
     "user_exists": ErrorSpec(409, "user {username!r} already exists"),
+    "review_changed": ErrorSpec(
+        409, "your review of detection {id} is at version {current}, not {version}: it changed"
+    ),
     "job_not_cancellable": ErrorSpec(
         409, "job {id} is {status}, only queued or running jobs can be cancelled"
     ),
@@ -39,6 +42,7 @@ ERRORS: dict[str, ErrorSpec] = {
     ),
     "image_unreadable": ErrorSpec(422, "the {side} image of pose {id} cannot be read: {reason}"),
     "bad_metric_range": ErrorSpec(422, "{reason}"),
+    "bad_filter": ErrorSpec(422, "filter {field} {rule}, got {value!r}"),
     "bad_folder": ErrorSpec(422, "{path!r} is not a folder"),
     "bad_job_kind": ErrorSpec(422, "job kind {kind!r} is unknown, expected one of {kinds}"),
     "model_set_not_in_dataset": ErrorSpec(

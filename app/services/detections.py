@@ -29,8 +29,9 @@ import numpy as np
 from sqlalchemy import and_, exists, not_, select
 from sqlalchemy.orm import Session
 
-from app.models import Dataset, Detection, Pose, Residual, Review, User
-from app.schemas import DetectionOut, ResidualOut, ReviewOut
+from app.models import CameraModelSet, Dataset, Detection, Pose, Residual, Review, User
+from app.schemas import DetectionOut, MetricCheckOut, ResidualOut, ReviewOut
+from app.services.queue_checks import metric_checks
 from app.services.reviews import visible_reviews
 from kvres_core.acceptance import AcceptanceRule, rule_from_dict
 from kvres_core.errors import ConfigurationError
@@ -43,6 +44,7 @@ __all__ = [
     "detection_out",
     "fine_score_map_path",
     "list_detections",
+    "queue_page",
     "queue_position",
     "review_out",
     "score_map",
@@ -251,6 +253,14 @@ def list_detections(
     return _ranked(session, filters)[offset : offset + limit]
 
 
+def queue_page(
+    *, session: Session, filters: QueueFilter, offset: int = 0, limit: int = 100
+) -> tuple[list[Detection], int]:
+    """One page of the queue (as :func:`list_detections`) and the length of the whole queue."""
+    ranked = _ranked(session, filters)
+    return ranked[offset : offset + limit], len(ranked)
+
+
 def queue_position(*, session: Session, filters: QueueFilter, detection_id: int) -> tuple[int, int]:
     """(0-based index of the detection in the queue or -1, length of the queue)."""
     ids = [d.id for d in _ranked(session, filters)]
@@ -289,6 +299,21 @@ def _queue_reason(detection: Detection, near: bool, reviewed: bool) -> str:
     return ", ".join(reasons)
 
 
+def _rejected_by(detection: Detection, checks: list[MetricCheckOut]) -> list[str]:
+    """What rejected a detection: each failing threshold, else the detector's reason."""
+    if detection.auto_verdict != "rejected":
+        return []
+    failed = []
+    for c in checks:
+        if c.passes:
+            continue
+        where = "" if c.side == "both" else f" ({c.side})"
+        value = "not a number" if c.value is None else f"{c.value:.3g}"
+        bound = ">=" if c.sense == "min" else "<="
+        failed.append(f"{c.name}{where} is {value}, needs {bound} {c.threshold:.3g}")
+    return failed or [detection.reason or "not detected in both cameras"]
+
+
 def detection_out(*, session: Session, detection: Detection, user: User) -> DetectionOut:
     """The API view of a detection, with the reviews ``user`` may see (blind mode)."""
     reviews = visible_reviews(session=session, detection=detection, user=user)
@@ -300,6 +325,9 @@ def detection_out(*, session: Session, detection: Detection, user: User) -> Dete
     margin = acceptance_margin(detection.metrics or {}, shipped_rule())
     near = _near_boundary(detection, margin, BOUNDARY_FRACTION)
     pose = detection.pose
+    dataset = session.get(Dataset, pose.dataset_id)
+    model_set = session.get(CameraModelSet, detection.model_set_id)
+    checks = metric_checks(detection.metrics or {}, shipped_rule())
     return DetectionOut(
         id=detection.id,
         pose_id=detection.pose_id,
@@ -328,6 +356,12 @@ def detection_out(*, session: Session, detection: Detection, user: User) -> Dete
         residual=None if residual is None else ResidualOut.model_validate(residual),
         my_verdict=None if mine is None else mine.verdict,
         reviews=[review_out(r) for r in reviews] if reviews else None,
+        rig=dataset.rig.name if dataset is not None else "",
+        dataset=dataset.name if dataset is not None else "",
+        model_set=model_set.name if model_set is not None else "",
+        model_set_version=model_set.version if model_set is not None else 1,
+        checks=checks,
+        rejected_by=_rejected_by(detection, checks),
     )
 
 

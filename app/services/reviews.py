@@ -15,6 +15,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.core.db import upsert
+from app.core.errors import AppError
 from app.models import Detection, Review, ReviewEvent, User, utcnow
 
 __all__ = [
@@ -24,6 +25,7 @@ __all__ = [
     "review_detection",
     "review_history",
     "reviews_of",
+    "undo_review",
     "visible_reviews",
 ]
 
@@ -81,6 +83,44 @@ def review_detection(
     )
     session.flush()
     return review
+
+
+def undo_review(
+    *, session: Session, detection: Detection, user: User, version: int
+) -> Review | None:
+    """Undo the change that made ``version`` of ``user``'s review of ``detection``.
+
+    The review goes back to its verdict and comment of ``version - 1`` (a new version, so the
+    history shows both the change and its undo); undoing a first verdict withdraws the review
+    (None). 409 when the review has changed since ``version``.
+    """
+    review = session.scalars(
+        select(Review).where(Review.detection_id == detection.id, Review.user_id == user.id)
+    ).one_or_none()
+    if review is None:
+        raise AppError("not_found", what="your review of detection", id=detection.id)
+    if review.version != version:
+        raise AppError("review_changed", id=detection.id, current=review.version, version=version)
+    if version <= 1:
+        session.delete(review)
+        session.flush()
+        return None
+    before = session.scalars(
+        select(ReviewEvent)
+        .where(ReviewEvent.review_id == review.id, ReviewEvent.version == version - 1)
+        .order_by(ReviewEvent.id.desc())
+    ).first()
+    if before is None:
+        raise AppError(
+            "not_found", what=f"version {version - 1} of the review of detection", id=detection.id
+        )
+    return review_detection(
+        session=session,
+        detection=detection,
+        user=user,
+        verdict=before.verdict,
+        comment=before.comment,
+    )
 
 
 def reviews_of(*, session: Session, detection: Detection) -> list[Review]:

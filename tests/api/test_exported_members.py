@@ -49,6 +49,8 @@ MODULES = [
     "app.services.scoring",
     "app.services.summary",
     "app.services.trend",
+    "app.services.queue_checks",
+    "app.web.api_docs",
     "app.web.pages",
     "app.web.refit_pages",
 ]

@@ -130,3 +130,37 @@ def test_concurrent_verdicts_of_two_reviewers_are_both_kept(client: TestClient) 
         ("bob", "not_found", 5),
     ]
     assert len(events) == 10
+
+
+def test_undo_review_restores_the_previous_verdict_and_keeps_history(client: TestClient) -> None:
+    rows = add_detection_rows(client)
+    make_user(client, "rev")
+    login(client, "rev")
+    detection_id = rows["detection_ids"][0]
+    _review(client, detection_id, "found", "rings clear")
+    second = _review(client, detection_id, "not_found", "glint")
+    undone = client.post(
+        f"/api/v1/detections/{detection_id}/reviews/undo", json={"version": second["version"]}
+    )
+    assert undone.status_code == 200, undone.text
+    assert (undone.json()["verdict"], undone.json()["comment"]) == ("found", "rings clear")
+    history = client.get(f"/api/v1/detections/{detection_id}/reviews/history").json()
+    assert [h["verdict"] for h in history] == ["found", "not_found", "found"]
+    stale = client.post(f"/api/v1/detections/{detection_id}/reviews/undo", json={"version": 2})
+    assert stale.status_code == 409
+    assert stale.json()["detail"] == (
+        f"your review of detection {detection_id} is at version 3, not 2: it changed"
+    )
+
+
+def test_undo_a_first_review_withdraws_it(client: TestClient) -> None:
+    rows = add_detection_rows(client)
+    make_user(client, "rev")
+    login(client, "rev")
+    detection_id = rows["detection_ids"][0]
+    _review(client, detection_id, "unsure")
+    undone = client.post(f"/api/v1/detections/{detection_id}/reviews/undo", json={"version": 1})
+    assert undone.status_code == 200 and undone.json() is None
+    assert client.get(f"/api/v1/detections/{detection_id}/reviews").json() == []
+    again = client.post(f"/api/v1/detections/{detection_id}/reviews/undo", json={"version": 1})
+    assert again.status_code == 404

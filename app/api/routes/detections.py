@@ -1,10 +1,11 @@
-"""Detections: the review queue, one detection, its score maps."""
+"""Detections: the review queue (paged), a detection's place in it, one detection, score maps."""
 
 from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from fastapi import APIRouter, Query
+from fastapi import APIRouter, Depends, Query, Response
+from pydantic import BaseModel
 
 from app.api.deps import CurrentUser, DetectionDep, SessionDep, SettingsDep
 from app.core.errors import AppError
@@ -13,16 +14,26 @@ from app.services.detections import (
     MetricRange,
     QueueFilter,
     detection_out,
-    list_detections,
+    queue_page,
+    queue_position,
     score_map,
 )
+from app.services.queue_checks import check_queue_filter
 
 router = APIRouter(prefix="/detections", tags=["detections"])
 
+TOTAL_HEADER = "X-Total-Count"
 
-@router.get("")
-def read_detections(
-    session: SessionDep,
+
+class QueuePositionOut(BaseModel):
+    """Where a detection stands in the queue of some filters: 0-based ``index`` or -1."""
+
+    detection_id: int
+    index: int
+    total: int
+
+
+def queue_filter(
     user: CurrentUser,
     dataset_id: int | None = None,
     model_set_id: int | None = None,
@@ -39,15 +50,21 @@ def read_detections(
     ] = None,
     queue: bool = False,
     mine_unreviewed: bool = False,
-    offset: int = 0,
-    limit: int = 100,
-) -> list[DetectionOut]:
-    """Detections, most suspect first; ``queue=true`` keeps those that need review."""
+) -> QueueFilter:
+    """The queue's filters from the query string, checked (422 naming the field)."""
     try:
         ranges = tuple(MetricRange.parse(text) for text in metric or [])
     except ValueError as exc:
         raise AppError("bad_metric_range", reason=str(exc)) from exc
-    filters = QueueFilter(
+    check_queue_filter(
+        sol_min=sol_min,
+        sol_max=sol_max,
+        residual_min_mm=residual_min_mm,
+        residual_max_mm=residual_max_mm,
+        resolution=resolution or None,
+        metric_ranges=ranges,
+    )
+    return QueueFilter(
         dataset_id=dataset_id,
         model_set_id=model_set_id,
         pose_id=pose_id,
@@ -62,8 +79,36 @@ def read_detections(
         needs_review=queue,
         unreviewed_by=user.id if mine_unreviewed else None,
     )
-    found = list_detections(session=session, filters=filters, offset=offset, limit=min(limit, 1000))
+
+
+QueueFilterDep = Annotated[QueueFilter, Depends(queue_filter)]
+
+
+@router.get("")
+def read_detections(
+    session: SessionDep,
+    user: CurrentUser,
+    filters: QueueFilterDep,
+    response: Response,
+    offset: Annotated[int, Query(ge=0)] = 0,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+) -> list[DetectionOut]:
+    """Detections, most suspect first; ``queue=true`` keeps those that need review.
+
+    The length of the whole queue is in the ``X-Total-Count`` header; page with ``offset``.
+    """
+    found, total = queue_page(session=session, filters=filters, offset=offset, limit=limit)
+    response.headers[TOTAL_HEADER] = str(total)
     return [detection_out(session=session, detection=d, user=user) for d in found]
+
+
+@router.get("/position")
+def read_queue_position(
+    session: SessionDep, filters: QueueFilterDep, detection_id: int
+) -> QueuePositionOut:
+    """The detection's place in the queue of these filters (-1: not in it)."""
+    index, total = queue_position(session=session, filters=filters, detection_id=detection_id)
+    return QueuePositionOut(detection_id=detection_id, index=index, total=total)
 
 
 @router.get("/{detection_id}")

@@ -5,9 +5,14 @@ from __future__ import annotations
 from fastapi import APIRouter, status
 
 from app.api.deps import CurrentUser, DetectionDep, SessionDep
-from app.schemas import ReviewEventOut, ReviewIn, ReviewOut
+from app.schemas import ReviewEventOut, ReviewIn, ReviewOut, ReviewUndoIn
 from app.services.detections import review_out
-from app.services.reviews import review_detection, review_history, visible_reviews
+from app.services.reviews import (
+    review_detection,
+    review_history,
+    undo_review,
+    visible_reviews,
+)
 
 router = APIRouter(prefix="/detections/{detection_id}/reviews", tags=["reviews"])
 
@@ -21,6 +26,15 @@ def add_review(
         session=session, detection=detection, user=user, verdict=body.verdict, comment=body.comment
     )
     return review_out(review)
+
+
+@router.post("/undo")
+def undo_my_review(
+    session: SessionDep, user: CurrentUser, detection: DetectionDep, body: ReviewUndoIn
+) -> ReviewOut | None:
+    """Undo the user's change that made ``version``: the review as before it (null: none)."""
+    review = undo_review(session=session, detection=detection, user=user, version=body.version)
+    return None if review is None else review_out(review)
 
 
 @router.get("")
