@@ -21,6 +21,7 @@ from app.core.security import session_csrf_token
 from app.models import User
 from app.services.catalog import list_datasets, list_model_sets, list_rigs
 from kvres_core import __version__
+from kvres_core.metrics import METRIC_NAMES
 
 __all__ = ["STATIC_DIR", "TEMPLATES_DIR", "add_pages", "router", "templates"]
 
@@ -116,10 +117,15 @@ def add_pages(router: APIRouter, **paths: str) -> None:
         )
 
 
+@router.get("/review", response_class=HTMLResponse, name="review_page")
+def review_page(request: Request, session: SessionDep) -> Response:
+    """The review queue; the filter form knows the metric names (checked in the page)."""
+    return _page(request, session, "review.html", "review", metric_names=METRIC_NAMES)
+
+
 add_pages(
     router,
     dashboard="/",
-    review="/review",
     trend="/trend",
     scoring="/scoring",
     export="/export",

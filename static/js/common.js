@@ -11,11 +11,13 @@ const KV = (() => {
       init.headers["Content-Type"] = "application/json";
       init.body = JSON.stringify(options.body);
     }
+    if (!options.keepError) hideError();
     const response = await fetch("/api/v1" + path, init);
     if (response.status === 401 && !location.pathname.startsWith("/login")) {
       location.href = "/login?next=" + encodeURIComponent(location.pathname + location.search);
       throw new Error("not logged in");
     }
+    if (options.onResponse) options.onResponse(response);
     const data = response.headers.get("content-type")?.includes("json") ? await response.json() : null;
     if (!response.ok) throw new Error(`${describe(data && data.detail) || response.statusText} (HTTP ${response.status})`);
     return data;
@@ -38,6 +40,18 @@ const KV = (() => {
     if (text === "not logged in") return;
     document.getElementById("page-error-text").textContent = text;
     box.hidden = false;
+  }
+
+  // A new request clears the banner of an earlier one (it no longer describes the page).
+  function hideError() {
+    const box = document.getElementById("page-error");
+    if (box) box.hidden = true;
+  }
+
+  // A link to one pose on the review page with its context: the dataset and model set it was
+  // shown under, every detection (not just the queue), and the page it came from.
+  function reviewLink(detectionId, { dataset_id = "", model_set_id = "", from = "" } = {}) {
+    return "/review" + query({ detection: detectionId, dataset_id, model_set_id, queue: "false", mine_unreviewed: "false", from });
   }
 
   function query(params) {
@@ -91,11 +105,14 @@ const KV = (() => {
     body.replaceChildren(...rows);
   }
 
-  function toast(text) {
+  // A short message; with an action ({label, run}) it carries a button and stays longer.
+  function toast(text, action = null) {
     const t = document.getElementById("toast");
     if (!t) return;
-    t.textContent = text; t.hidden = false;
-    clearTimeout(toast.timer); toast.timer = setTimeout(() => (t.hidden = true), 2500);
+    t.replaceChildren(el("span", {}, text));
+    if (action) t.append(el("button", { type: "button", class: "toast-action", onclick: () => { t.hidden = true; action.run(); } }, action.label));
+    t.hidden = false;
+    clearTimeout(toast.timer); toast.timer = setTimeout(() => (t.hidden = true), action ? 6000 : 2500);
   }
 
   document.addEventListener("DOMContentLoaded", () => {
@@ -106,5 +123,5 @@ const KV = (() => {
   });
   window.addEventListener("unhandledrejection", (event) => showError(event.reason));
 
-  return { api, query, formParams, fillForm, el, num, pct, when, pill, fillTable, toast, showError };
+  return { api, query, formParams, fillForm, el, num, pct, when, pill, fillTable, toast, showError, hideError, reviewLink };
 })();

@@ -9,8 +9,8 @@
       el("a", { href: "/review" + KV.query({ ...base, ...extra }), class: "pill" + (n ? "" : " muted") }, `${n} ${text}`);
     return el("span", {},
       link("to review", p.review.mine, { mine_unreviewed: "true" }),
-      link("over spec", p.review.over_spec, { residual_min_mm: "10", mine_unreviewed: "" }),
-      link("near boundary", p.review.near_boundary, { mine_unreviewed: "" }));
+      link("over spec", p.review.over_spec, { residual_min_mm: "10", mine_unreviewed: "false" }),
+      link("near boundary", p.review.near_boundary, { mine_unreviewed: "false" }));
   }
 
   async function loadSummary() {

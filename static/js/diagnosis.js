@@ -17,7 +17,7 @@
   function reviewLink(i) {
     const det = doc.detection_id && doc.detection_id[i];
     if (det === null || det === undefined) return null;
-    return "/review" + query({ detection: det, queue: "", model_set_id: doc.model_set_id, dataset_id: doc.dataset_id });
+    return KV.reviewLink(det, { model_set_id: doc.model_set_id, dataset_id: doc.dataset_id, from: "diagnosis" });
   }
 
   function findings() {

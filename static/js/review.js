@@ -1,25 +1,33 @@
-/* Review queue: the queue (most suspect first), a stereo pair with the predicted and detected
-   templates, zoom and pan, score maps, metrics, the residual, verdicts with shortcuts.
+/* Review queue: the queue (most suspect first, paged), a stereo pair with the predicted and
+   detected templates, zoom and pan in step, metrics against their thresholds, the residual,
+   verdicts with shortcuts, undo, and the detection's history.
+
+   A verdict always applies to the pose on screen: a pose's detection, overlays and both images
+   are fetched together (the next poses ahead of time), the images are shown first and the
+   overlays drawn on them after, and verdict keys are ignored while a pose is loading.
 
    Overlay geometry: an image position (sample u, line v) has integer values at pixel centres,
    so it is drawn at (u + 0.5, v + 0.5) in the SVG's image coordinates; the zoom group maps
    image coordinates p to view coordinates t + z * p (its data-zoom, data-tx, data-ty). */
 "use strict";
 (() => {
-  const { api, el, num, pill, query, formParams, fillForm, toast } = KV;
+  const { api, el, num, pill, query, fillForm, toast } = KV;
   const SVG = "http://www.w3.org/2000/svg";
   const BLANK = "data:image/svg+xml," + encodeURIComponent('<svg xmlns="http://www.w3.org/2000/svg" width="1" height="1"/>');
+  const PAGE = 100;
+  const PRELOAD = 2;
+  const FOCUS_ZOOM = 4;
   const form = document.getElementById("queue-filters");
+  const viewer = document.getElementById("viewer");
   const views = [...document.querySelectorAll("svg.cam-view")];
-  const state = { queue: [], current: null, history: [], view: { left: { z: 1, tx: 0, ty: 0 }, right: { z: 1, tx: 0, ty: 0 } }, size: [1024, 1024], overlays: true };
-
-  fillForm(form, new URLSearchParams(location.search));
-  const wanted = new URLSearchParams(location.search).get("detection");
-
-  function params() {
-    const p = formParams(form);
-    return { ...p, limit: 500 };
-  }
+  const $ = (id) => document.getElementById(id);
+  const me = ($("username") || {}).textContent || "";
+  const state = {
+    filters: {}, total: 0, rows: [], pages: new Map(), index: -1, shown: null, seq: 0,
+    cache: new Map(), undo: [], view: { z: 1, cx: 0, cy: 0 }, size: [1024, 1024], overlays: true,
+  };
+  /* Drawers of the overlay layer, each (layer, overlay, detection, side); another may be added. */
+  const overlayDrawers = [drawTemplates];
 
   function svg(tag, attrs) {
     const node = document.createElementNS(SVG, tag);
@@ -27,34 +35,151 @@
     return node;
   }
 
-  // --- queue -------------------------------------------------------------------------------
+  // --- filters -----------------------------------------------------------------------------
+  const known = new Set((form.dataset.metrics || "").split(" ").filter(Boolean));
+  const isMetric = (name) => known.has(name) || known.has(name.replace(/_(left|right)$/, "")) || name === "acceptance_margin";
+
+  function readFilters() {
+    const out = {};
+    for (const field of form.elements) {
+      if (!field.name) continue;
+      out[field.name] = field.type === "checkbox" ? (field.checked ? "true" : "false") : field.value.trim();
+    }
+    return out;
+  }
+
+  // The rule a filter breaks, as [field name, message], or null: the same rules as the server's.
+  function filterProblem(f) {
+    for (const [low, high, label] of [["sol_min", "sol_max", "sol"], ["residual_min_mm", "residual_max_mm", "residual"]]) {
+      for (const name of [low, high]) {
+        if (f[name] !== "" && !(Number(f[name]) >= 0)) return [name, `${label} bounds must be numbers ≥ 0, got ${f[name]}`];
+      }
+      if (f[low] !== "" && f[high] !== "" && Number(f[low]) > Number(f[high])) return [low, `the ${label} range is inverted: from ${f[low]} to ${f[high]}`];
+    }
+    for (const name of ["sol_min", "sol_max"]) if (f[name] !== "" && !Number.isInteger(Number(f[name]))) return [name, `sols are whole numbers, got ${f[name]}`];
+    if (f.metric) {
+      const m = f.metric.match(/^([A-Za-z0-9_]+):([^:]*):([^:]*)$/);
+      if (!m) return ["metric", `a metric range reads name:low:high (either bound may be empty), got ${f.metric}`];
+      if (!isMetric(m[1])) return ["metric", `unknown metric ${m[1]}; known: ${[...known].join(", ")}`];
+      for (const b of [m[2], m[3]]) if (b !== "" && !Number.isFinite(Number(b))) return ["metric", `metric bounds must be numbers, got ${b}`];
+      if (m[2] !== "" && m[3] !== "" && Number(m[2]) > Number(m[3])) return ["metric", `the ${m[1]} range is inverted: from ${m[2]} to ${m[3]}`];
+    }
+    return null;
+  }
+
+  function showFilterError(problem) {
+    for (const field of form.elements) field.removeAttribute("aria-invalid");
+    $("filter-error").hidden = !problem;
+    if (!problem) return;
+    const [name, message] = problem;
+    if (name && form.elements[name]) form.elements[name].setAttribute("aria-invalid", "true");
+    $("filter-error").textContent = message;
+  }
+
+  function pageUrl(extra = {}) {
+    const url = new URL(location.href);
+    url.search = query({ ...state.filters, ...extra });
+    return url;
+  }
+
+  // --- the queue (paged) -------------------------------------------------------------------
+  function loadPage(p) {
+    if (!state.pages.has(p)) {
+      let total = null;
+      const request = api("/detections" + query({ ...state.filters, offset: p * PAGE, limit: PAGE }), {
+        onResponse: (r) => { total = r.headers.get("X-Total-Count"); },
+      }).then((rows) => {
+        rows.forEach((row, i) => { state.rows[p * PAGE + i] = row; });
+        if (total !== null) state.total = Number(total);
+        renderQueue();
+        return rows;
+      });
+      request.catch(() => state.pages.delete(p));
+      state.pages.set(p, request);
+    }
+    return state.pages.get(p);
+  }
+
+  async function ensureRow(i) {
+    for (let p = 0; p <= Math.floor(i / PAGE); p++) await loadPage(p);
+    return state.rows[i];
+  }
+
   async function loadQueue() {
-    state.queue = await api("/detections" + query(params()));
-    document.getElementById("queue-count").textContent = state.queue.length;
-    renderQueue();
-    return state.queue;
+    state.rows = []; state.pages = new Map(); state.total = 0;
+    try {
+      await loadPage(0);
+      showFilterError(null);
+    } catch (error) {
+      showFilterError([null, error.message]);
+      throw error;
+    }
+    return state.rows;
+  }
+
+  const judged = (row) => Boolean(row && row.my_verdict);
+
+  function identity(d) {
+    return [d.rig, d.model_set && `${d.model_set} v${d.model_set_version}`, d.resolution].filter(Boolean).join(" · ");
   }
 
   function renderQueue() {
-    const list = document.getElementById("queue-list");
-    list.replaceChildren(...state.queue.map((d, i) => {
+    const list = $("queue-list");
+    const current = state.shown ? state.shown.d.id : null;
+    list.replaceChildren(...state.rows.map((d, i) => {
+      if (!d) return null;
       const r = d.residual ? d.residual.residual_mm : null;
-      return el("li", { "data-id": d.id, class: state.current && d.id === state.current.id ? "current" : "", onclick: () => open(d.id) },
+      const cls = [d.id === current && state.index === i ? "current" : "", judged(d) ? "judged" : ""].join(" ");
+      return el("li", { "data-id": d.id, "data-index": i, class: cls, onclick: () => open(d.id, i) },
         el("span", {}, `sol ${d.sol} · ${d.pose_key}`),
         el("span", { class: r !== null && r > 10 ? "over" : "" }, r === null ? "–" : num(r, 1) + " mm"),
-        el("span", { class: "why" }, `${i + 1}. ${d.queue_reason || d.auto_verdict || ""}`));
-    }));
+        el("span", { class: "ident" }, identity(d)),
+        el("span", { class: "why" }, `${i + 1}. ${d.queue_reason || d.auto_verdict || ""}`,
+          judged(d) ? el("b", { class: "mark " + d.my_verdict }, ` ✓ ${d.my_verdict.replace("_", " ")}`) : null));
+    }).filter(Boolean));
+    $("queue-more").hidden = state.rows.length >= state.total;
+    $("queue-more").textContent = `load more (${state.rows.length} of ${state.total} listed)`;
+    renderProgress();
     const cur = list.querySelector("li.current");
     if (cur) cur.scrollIntoView({ block: "nearest" });
   }
 
-  // --- view transform (one per camera) ------------------------------------------------------
-  const FOCUS_ZOOM = 4;
+  function renderProgress() {
+    const n = state.rows.filter(judged).length;
+    $("queue-count").textContent = state.total;
+    $("queue-position").textContent = state.index >= 0 ? `${state.index + 1} of ${state.total}` : state.shown ? "not in this queue" : `0 of ${state.total}`;
+    const bar = $("queue-progress");
+    bar.querySelector("i").style.width = state.total ? `${(100 * n) / state.total}%` : "0";
+    bar.querySelector("span").textContent = `${n} of ${state.total} judged by you`;
+  }
+
+  $("queue-more").onclick = () => loadPage(Math.ceil(state.rows.length / PAGE)).catch(KV.showError);
+  document.querySelector(".sidebar").addEventListener("scroll", (event) => {
+    const s = event.currentTarget;
+    if (s.scrollTop + s.clientHeight > s.scrollHeight - 200 && state.rows.length < state.total) {
+      loadPage(Math.ceil(state.rows.length / PAGE)).catch(KV.showError);
+    }
+  });
+
+  // --- view transform: both cameras in step, about their own fiducial ----------------------
   const sideOf = (v) => v.dataset.side;
+
+  function fiducialCentre(side) {
+    const d = state.shown && state.shown.d;
+    return d ? d["detected_" + side] || d["predicted_" + side] : null;
+  }
+
+  // The view state is shared: zoom z and the offset (cx, cy) of the view centre from the fiducial.
+  function transformOf(side) {
+    const { z, cx, cy } = state.view; const [w, h] = state.size;
+    if (z <= 1) return { z: 1, tx: 0, ty: 0 };
+    const c = fiducialCentre(side) || [w / 2 - 0.5, h / 2 - 0.5];
+    return { z, tx: w / 2 - z * (c[0] + 0.5 + cx), ty: h / 2 - z * (c[1] + 0.5 + cy) };
+  }
 
   function applyView() {
     for (const v of views) {
-      const { z, tx, ty } = state.view[sideOf(v)];
+      const { z, tx, ty } = transformOf(sideOf(v));
       const g = v.querySelector("g.zoom");
       g.setAttribute("transform", `translate(${tx} ${ty}) scale(${z})`);
       g.dataset.zoom = z; g.dataset.tx = tx; g.dataset.ty = ty;
@@ -63,46 +188,23 @@
     }
   }
 
-  function clampView(side) {
-    const v = state.view[side]; const [w, h] = state.size;
-    v.tx = Math.min(0, Math.max(w - w * v.z, v.tx));
-    v.ty = Math.min(0, Math.max(h - h * v.z, v.ty));
-  }
-
+  // Zoom by factor keeping the image point under (sx, sy) of one view in place (and in step).
   function zoomAt(side, factor, sx, sy) {
-    const v = state.view[side];
-    const z = Math.min(64, Math.max(1, v.z * factor));
-    const k = z / v.z;
-    v.tx = sx - (sx - v.tx) * k; v.ty = sy - (sy - v.ty) * k; v.z = z;
-    clampView(side);
+    const t = transformOf(side); const [w, h] = state.size;
+    const px = (sx - t.tx) / t.z, py = (sy - t.ty) / t.z;
+    const z = Math.min(64, Math.max(1, t.z * factor));
+    if (z <= 1) { state.view = { z: 1, cx: 0, cy: 0 }; return; }
+    const c = fiducialCentre(side) || [w / 2 - 0.5, h / 2 - 0.5];
+    state.view = { z, cx: (w / 2 - (sx - z * px)) / z - c[0] - 0.5, cy: (h / 2 - (sy - z * py)) / z - c[1] - 0.5 };
   }
 
-  function fiducialCentre(side) {
-    const d = state.current; if (!d) return null;
-    return d["detected_" + side] || d["predicted_" + side];
-  }
-
-  // Zoom both views by the same factor, each about its fiducial (or the view centre).
   function zoomBoth(factor) {
-    for (const side of ["left", "right"]) {
-      const c = fiducialCentre(side); const v = state.view[side];
-      const [sx, sy] = c ? [v.tx + v.z * (c[0] + 0.5), v.ty + v.z * (c[1] + 0.5)] : [state.size[0] / 2, state.size[1] / 2];
-      zoomAt(side, factor, sx, sy);
-    }
+    const z = Math.min(64, Math.max(1, state.view.z * factor));
+    state.view = z <= 1 ? { z: 1, cx: 0, cy: 0 } : { ...state.view, z };
     applyView();
   }
-
-  function fitBoth() { state.view = { left: { z: 1, tx: 0, ty: 0 }, right: { z: 1, tx: 0, ty: 0 } }; applyView(); }
-
-  function focusBoth(z = FOCUS_ZOOM) {
-    const [w, h] = state.size;
-    for (const side of ["left", "right"]) {
-      const c = fiducialCentre(side);
-      state.view[side] = c ? { z, tx: w / 2 - z * (c[0] + 0.5), ty: h / 2 - z * (c[1] + 0.5) } : { z: 1, tx: 0, ty: 0 };
-      clampView(side);
-    }
-    applyView();
-  }
+  function fitBoth() { state.view = { z: 1, cx: 0, cy: 0 }; applyView(); }
+  function focusBoth(z = FOCUS_ZOOM) { state.view = { z, cx: 0, cy: 0 }; applyView(); }
 
   function toView(svgEl, event) {
     const m = svgEl.getScreenCTM().inverse();
@@ -117,27 +219,151 @@
       zoomAt(side, event.deltaY < 0 ? 1.25 : 0.8, sx, sy); applyView();
     }, { passive: false });
     v.addEventListener("pointerdown", (event) => {
-      const start = toView(v, event); const t0 = { ...state.view[side] };
+      const start = toView(v, event); const v0 = { ...state.view };
       v.classList.add("dragging"); v.setPointerCapture(event.pointerId);
       const move = (e) => {
+        if (v0.z <= 1) return;
         const p = toView(v, e);
-        state.view[side].tx = t0.tx + p[0] - start[0]; state.view[side].ty = t0.ty + p[1] - start[1];
-        clampView(side); applyView();
+        state.view = { z: v0.z, cx: v0.cx - (p[0] - start[0]) / v0.z, cy: v0.cy - (p[1] - start[1]) / v0.z };
+        applyView();
       };
       const up = () => { v.classList.remove("dragging"); v.removeEventListener("pointermove", move); v.removeEventListener("pointerup", up); };
       v.addEventListener("pointermove", move); v.addEventListener("pointerup", up);
     });
     v.addEventListener("dblclick", () => focusBoth());
   }
-  document.getElementById("zoom-in").onclick = () => zoomBoth(1.5);
-  document.getElementById("zoom-out").onclick = () => zoomBoth(1 / 1.5);
-  document.getElementById("zoom-reset").onclick = fitBoth;
-  document.getElementById("zoom-focus").onclick = () => focusBoth();
-  const toggle = document.getElementById("toggle-overlays");
+  $("zoom-in").onclick = () => zoomBoth(1.5);
+  $("zoom-out").onclick = () => zoomBoth(1 / 1.5);
+  $("zoom-reset").onclick = fitBoth;
+  $("zoom-focus").onclick = () => focusBoth();
+  const toggle = $("toggle-overlays");
   toggle.onchange = () => setOverlays(toggle.checked);
   function setOverlays(on) {
     state.overlays = on; toggle.checked = on;
     for (const g of document.querySelectorAll("g.overlay")) g.classList.toggle("off", !on);
+  }
+
+  // --- loading a pose: detection, overlays, history and both images, all or nothing ---------
+  async function imageUrl(d, side) {
+    const response = await fetch(`/api/v1/poses/${d.pose_id}/images/${side}`, { credentials: "same-origin" });
+    if (!response.ok) return null;
+    return URL.createObjectURL(await response.blob());
+  }
+
+  function fetchPose(id) {
+    if (!state.cache.has(id)) {
+      const loading = (async () => {
+        const [d, overlays, history] = await Promise.all([
+          api(`/detections/${id}`), api(`/detections/${id}/overlays`), api(`/detections/${id}/reviews/history`)]);
+        const [left, right] = await Promise.all([imageUrl(d, "left"), imageUrl(d, "right")]);
+        return { d, overlays, history, images: { left, right } };
+      })();
+      loading.catch(() => state.cache.delete(id));
+      state.cache.set(id, loading);
+    }
+    return state.cache.get(id);
+  }
+
+  function forget(id) {
+    const loading = state.cache.get(id);
+    state.cache.delete(id);
+    if (loading) loading.then((p) => { if (!state.shown || state.shown !== p) Object.values(p.images).forEach((u) => u && URL.revokeObjectURL(u)); }, () => {});
+  }
+
+  function preload() {
+    if (state.index < 0) return;
+    const keep = new Set();
+    for (let i = Math.max(0, state.index - 1); i <= state.index + PRELOAD && i < state.total; i++) {
+      const row = state.rows[i];
+      if (row) { keep.add(row.id); if (i > state.index) fetchPose(row.id).catch(() => {}); }
+      else if (i > state.index) ensureRow(i).then((r) => r && fetchPose(r.id).catch(() => {})).catch(() => {});
+    }
+    for (const id of [...state.cache.keys()]) if (!keep.has(id) && state.shown && id !== state.shown.d.id) forget(id);
+  }
+
+  function setImage(image, href) {
+    return new Promise((resolve) => {
+      if (image.getAttribute("href") === href) return resolve();
+      image.addEventListener("load", resolve, { once: true });
+      image.addEventListener("error", resolve, { once: true });
+      image.setAttribute("href", href);
+    });
+  }
+
+  function setLoading(text) {
+    viewer.dataset.state = "loading";
+    for (const layer of document.querySelectorAll("g.overlay")) layer.replaceChildren();
+    $("loading").textContent = text;
+    $("loading").hidden = false;
+    setVerdictsEnabled(false);
+  }
+
+  function setVerdictsEnabled(on) {
+    for (const b of document.querySelectorAll("button.verdict")) b.disabled = !on;
+  }
+
+  async function open(id, index, { context = "" } = {}) {
+    const seq = ++state.seq;
+    const row = index >= 0 ? state.rows[index] : null;
+    setLoading(row ? `loading sol ${row.sol} · ${row.pose_key}…` : "loading…");
+    let pose;
+    try {
+      pose = await fetchPose(id);
+    } catch (error) {
+      if (seq === state.seq) { $("loading").textContent = "could not load this pose"; KV.showError(error); }
+      return;
+    }
+    if (seq !== state.seq) return; // another pose was asked for meanwhile
+    state.size = pose.overlays.left.image_size;
+    for (const side of ["left", "right"]) {
+      const v = $("view-" + side); const [w, h] = pose.overlays[side].image_size;
+      v.setAttribute("viewBox", `0 0 ${w} ${h}`); v.dataset.width = w; v.dataset.height = h;
+      const image = v.querySelector("image.frame");
+      image.setAttribute("width", w); image.setAttribute("height", h);
+    }
+    await Promise.all(["left", "right"].map((side) => setImage($("view-" + side).querySelector("image.frame"), pose.images[side] || BLANK)));
+    if (seq !== state.seq) return;
+    show(pose, index, context);
+    preload();
+  }
+
+  function show(pose, index, context) {
+    const d = pose.d;
+    state.shown = pose; state.index = index;
+    if (index >= 0 && state.rows[index]) state.rows[index] = { ...state.rows[index], my_verdict: d.my_verdict };
+    viewer.dataset.detection = d.id;
+    for (const side of ["left", "right"]) drawCamera(side, pose);
+    focusBoth();
+    renderTitle(d, index, context);
+    renderDetails(d);
+    renderHistory(d, pose.history);
+    const mine = (d.reviews || []).find((r) => r.reviewer === me);
+    $("comment").value = mine ? mine.comment : "";
+    $("loading").hidden = true;
+    viewer.dataset.state = "ready";
+    setVerdictsEnabled(true);
+    renderQueue();
+    history.replaceState(null, "", pageUrl({ detection: d.id }));
+  }
+
+  function clearViewer(title, sub) {
+    state.seq++; state.shown = null; state.index = -1;
+    viewer.dataset.state = "empty";
+    delete viewer.dataset.detection;
+    for (const v of views) {
+      v.querySelector("image.frame").setAttribute("href", BLANK);
+      v.querySelector("g.overlay").replaceChildren();
+    }
+    for (const side of ["left", "right"]) $("cap-" + side).textContent = "";
+    $("loading").hidden = true;
+    setVerdictsEnabled(false);
+    $("pose-title").textContent = title;
+    $("pose-sub").textContent = sub;
+    $("pose-context").hidden = true;
+    for (const id of ["key-table", "residual-table", "metrics-table"]) $(id).tBodies[0].replaceChildren();
+    for (const id of ["rejected-by", "reviews", "history"]) $(id).replaceChildren();
+    $("my-verdict").textContent = "";
+    renderQueue();
   }
 
   // --- drawing -----------------------------------------------------------------------------
@@ -155,33 +381,82 @@
     layer.append(g);
   }
 
-  function drawCamera(side, d, overlay) {
-    const v = document.getElementById("view-" + side);
-    const [w, h] = overlay.image_size;
-    state.size = [w, h];
-    v.setAttribute("viewBox", `0 0 ${w} ${h}`);
-    v.dataset.width = w; v.dataset.height = h;
-    const image = v.querySelector("image.frame");
-    image.setAttribute("width", w); image.setAttribute("height", h);
-    const href = (side === "left" ? d.has_left_image : d.has_right_image) === false ? "" : `/api/v1/poses/${d.pose_id}/images/${side}`;
-    image.setAttribute("href", href);
-    const layer = v.querySelector("g.overlay");
-    layer.replaceChildren();
+  function drawTemplates(layer, overlay) {
     drawTemplate(layer, "predicted", overlay.predicted);
     drawTemplate(layer, "detected", overlay.detected);
+  }
+
+  function drawCamera(side, pose) {
+    const overlay = pose.overlays[side];
+    const layer = $("view-" + side).querySelector("g.overlay");
+    layer.replaceChildren();
+    layer.dataset.detection = pose.d.id;
+    for (const draw of overlayDrawers) draw(layer, overlay, pose.d, side);
     layer.classList.toggle("off", !state.overlays);
     const shift = overlay.predicted && overlay.detected
       ? `shift ${num(overlay.detected.centre[0] - overlay.predicted.centre[0], 2)}, ${num(overlay.detected.centre[1] - overlay.predicted.centre[1], 2)} px` : "";
-    document.getElementById("cap-" + side).textContent = [shift, overlay.note].filter(Boolean).join(" · ");
+    const missing = pose.images[side] ? "" : "image not available";
+    $("cap-" + side).textContent = [shift, overlay.note, missing].filter(Boolean).join(" · ");
   }
 
   function kvRows(pairs) {
     return pairs.map(([k, v, cls]) => el("tr", {}, el("td", {}, k), el("td", { class: "num " + (cls || "") }, v)));
   }
 
+  function renderTitle(d, index, context) {
+    $("pose-title").textContent = `Sol ${d.sol} · ${d.pose_key} · ${d.rig || "rig ?"} · ${d.model_set || "model set ?"}`;
+    $("pose-sub").replaceChildren(
+      `${d.dataset} · model set ${d.model_set} v${d.model_set_version} · ${d.resolution} resolution · data set ${d.data_set || "–"} · detection ${d.id} · `,
+      pill(d.auto_verdict || "not detected", d.auto_verdict || "rejected"),
+      d.queue_reason ? ` ${d.queue_reason}` : "");
+    const box = $("pose-context");
+    const notes = [];
+    if (context) notes.push(`opened from the ${context} page`);
+    if (index < 0) notes.push("this pose is not in the queue of these filters");
+    box.replaceChildren(notes.join(" · "), index < 0 ? el("a", { href: "#", id: "back-to-queue", onclick: (e) => { e.preventDefault(); backToQueue(); } }, " · back to the queue") : "");
+    box.hidden = notes.length === 0;
+  }
+
+  function fmt(v) {
+    return typeof v === "number" ? num(v, 3) : v === undefined || v === null ? "–" : String(v);
+  }
+
+  function metricRows(d) {
+    const byName = {};
+    for (const c of d.checks || []) (byName[c.name] = byName[c.name] || {})[c.side] = c;
+    const cell = (c) => (c ? el("td", { class: "num" + (c.passes ? "" : " fail"), title: c.passes ? "passes" : "fails the threshold" }, (c.passes ? "" : "✗ ") + fmt(c.value)) : el("td", { class: "num" }, "–"));
+    const label = (name) => el("td", { title: name }, name.replace(/_(px|mm|deg|rad|m)$/, " ($1)").replace(/_/g, " "));
+    const rows = Object.entries(byName).map(([name, g]) => {
+      const any = g.both || g.left || g.right;
+      const bound = el("td", { class: "num" }, `${any.sense === "min" ? "≥" : "≤"} ${num(any.threshold, 3)}`);
+      return g.both ? el("tr", {}, label(name), el("td", { colspan: 2, class: "num" + (g.both.passes ? "" : " fail") }, (g.both.passes ? "" : "✗ ") + fmt(g.both.value)), bound)
+        : el("tr", {}, label(name), cell(g.left), cell(g.right), bound);
+    });
+    const others = {};
+    for (const [k, v] of Object.entries(d.metrics || {})) {
+      const m = k.match(/^(.*)_(left|right)$/);
+      const [name, side] = m ? [m[1], m[2]] : [k, "both"];
+      if (!(name in byName)) (others[name] = others[name] || {})[side] = v;
+    }
+    for (const name of Object.keys(others).sort()) {
+      const g = others[name];
+      rows.push("both" in g ? el("tr", {}, label(name), el("td", { colspan: 2, class: "num" }, fmt(g.both)), el("td", { class: "num" }, "–"))
+        : el("tr", {}, label(name), el("td", { class: "num" }, fmt(g.left)), el("td", { class: "num" }, fmt(g.right)), el("td", { class: "num" }, "–")));
+    }
+    return rows;
+  }
+
   function renderDetails(d) {
     const r = d.residual;
     const mm = (x) => num(1000 * x, 2);
+    $("key-table").tBodies[0].replaceChildren(...kvRows([
+      ["residual", r ? `${num(r.residual_mm, 2)} mm (spec 10 mm)` : "not triangulated", r && r.over_spec ? "over" : ""],
+      ["ray gap", r && r.ray_gap_m !== null ? mm(r.ray_gap_m) + " mm" : "–"],
+      ["automatic verdict", d.auto_verdict || "not detected", d.auto_verdict === "rejected" ? "over" : ""],
+      ["acceptance margin", d.acceptance_margin === null ? "–" : num(d.acceptance_margin, 3), d.near_boundary ? "over" : ""],
+      ["scores (left, right)", `${num(d.score_left, 3)}, ${num(d.score_right, 3)}`],
+    ]));
+    $("rejected-by").replaceChildren(...(d.rejected_by || []).map((why) => el("li", {}, "rejected: " + why)));
     const residualRows = r ? [
       ["length", num(r.residual_mm, 2) + " mm", r.over_spec ? "over" : ""],
       ["x, y, z (rover)", r.residual_m.map(mm).join(", ") + " mm"],
@@ -191,33 +466,11 @@
       ["image left", r.image_residual_left_px ? r.image_residual_left_px.map((x) => num(x, 2)).join(", ") + " px" : "–"],
       ["image right", r.image_residual_right_px ? r.image_residual_right_px.map((x) => num(x, 2)).join(", ") + " px" : "–"],
     ] : [["residual", d.reason || "none (not triangulated)"]];
-    document.getElementById("residual-table").tBodies[0].replaceChildren(...kvRows(residualRows));
-    const fmt = (v) => (typeof v === "number" ? num(v, 3) : v === undefined || v === null ? "–" : String(v));
-    const grouped = {};
-    for (const [k, v] of Object.entries(d.metrics || {})) {
-      const m = k.match(/^(.*)_(left|right)$/);
-      const [name, side] = m ? [m[1], m[2]] : [k, "both"];
-      (grouped[name] = grouped[name] || {})[side] = v;
-    }
-    const rowsM = [
-      el("tr", {}, el("td", {}, "automatic verdict"), el("td", { colspan: 2, class: "num" }, d.auto_verdict || "–")),
-      el("tr", {}, el("td", {}, "acceptance margin"), el("td", { colspan: 2, class: "num" + (d.near_boundary ? " over" : "") },
-        d.acceptance_margin === null ? "–" : num(d.acceptance_margin, 3))),
-      el("tr", {}, el("td", {}, "score"), el("td", { class: "num" }, num(d.score_left, 3)), el("td", { class: "num" }, num(d.score_right, 3))),
-      ...Object.keys(grouped).sort().map((name) => {
-        const g = grouped[name];
-        // "normal_offset_px" reads "normal offset (px)": the unit apart, and the name can wrap.
-        const label = el("td", { title: name }, name.replace(/_(px|mm|deg|rad|m)$/, " ($1)").replace(/_/g, " "));
-        return "both" in g
-          ? el("tr", {}, label, el("td", { colspan: 2, class: "num" }, fmt(g.both)))
-          : el("tr", {}, label, el("td", { class: "num" }, fmt(g.left)), el("td", { class: "num" }, fmt(g.right)));
-      }),
-    ];
-    if (d.reason) rowsM.push(el("tr", {}, el("td", {}, "reason"), el("td", { colspan: 2 }, d.reason)));
-    document.getElementById("metrics-table").tBodies[0].replaceChildren(...rowsM);
+    $("residual-table").tBodies[0].replaceChildren(...kvRows(residualRows));
+    $("metrics-table").tBodies[0].replaceChildren(...metricRows(d));
     for (const side of ["left", "right"]) {
       for (const kind of ["coarse", "fine"]) {
-        const img = document.getElementById(`map-${side}-${kind}`);
+        const img = $(`map-${side}-${kind}`);
         img.classList.remove("missing");
         img.onerror = () => { img.src = BLANK; img.classList.add("missing"); };
         const has = side === "left" ? d.has_score_map_left : d.has_score_map_right;
@@ -226,101 +479,176 @@
       }
     }
     for (const b of document.querySelectorAll("button.verdict")) b.classList.toggle("chosen", b.dataset.verdict === d.my_verdict);
-    document.getElementById("my-verdict").textContent = d.my_verdict ? `your verdict: ${d.my_verdict.replace("_", " ")}` : "not reviewed by you yet";
-    const list = document.getElementById("reviews");
+    $("my-verdict").textContent = d.my_verdict ? `your verdict: ${d.my_verdict.replace("_", " ")}` : "not reviewed by you yet";
+    const list = $("reviews");
     if (d.reviews === null) {
-      list.replaceChildren(el("li", { class: "muted" }, d.my_verdict ? "no reviews" : "others' verdicts are hidden until you give yours (blind review)"));
+      list.replaceChildren(el("li", { class: "sub" }, d.my_verdict ? "no reviews" : "others' verdicts are hidden until you give yours (blind review)"));
     } else {
       list.replaceChildren(...d.reviews.map((rv) => el("li", {}, el("b", {}, rv.reviewer), " ", pill(rv.verdict.replace("_", " "), rv.verdict),
-        rv.comment ? el("span", { class: "muted" }, " " + rv.comment) : null)));
+        rv.comment ? el("span", { class: "sub" }, " " + rv.comment) : null)));
     }
   }
 
-  async function open(id, { push = true } = {}) {
-    const [d, overlays] = await Promise.all([api(`/detections/${id}`), api(`/detections/${id}/overlays`)]);
-    if (push && state.current && state.current.id !== id) state.history.push(state.current.id);
-    state.current = d;
-    document.getElementById("viewer").dataset.detection = d.id;
-    document.getElementById("pose-title").textContent = `Sol ${d.sol} · pose ${d.pose_key} · ${d.fiducial}`;
-    document.getElementById("pose-sub").replaceChildren(
-      `detection ${d.id} · ${d.resolution} resolution · data set ${d.data_set || "–"} · `, pill(d.auto_verdict || "not detected", d.auto_verdict),
-      d.queue_reason ? el("span", { class: "muted" }, " " + d.queue_reason) : null);
-    drawCamera("left", d, overlays.left);
-    drawCamera("right", d, overlays.right);
-    focusBoth();
-    renderDetails(d);
-    document.getElementById("comment").value = "";
-    renderQueue();
-    const url = new URL(location.href); url.searchParams.set("detection", d.id); history.replaceState(null, "", url);
+  function renderHistory(d, events) {
+    const names = new Map((d.reviews || []).map((r) => [r.user_id, r.reviewer]));
+    const list = $("history");
+    if (!events.length) {
+      list.replaceChildren(el("li", { class: "sub" }, d.reviews === null && !d.my_verdict ? "hidden until you give your verdict" : "no verdicts yet"));
+      return;
+    }
+    list.replaceChildren(...events.map((e) => el("li", {},
+      el("span", { class: "sub" }, `${KV.when(e.created_at)} · `), el("b", {}, names.get(e.user_id) || `user ${e.user_id}`),
+      ` v${e.version} `, pill(e.verdict.replace("_", " "), e.verdict), e.comment ? el("span", { class: "sub" }, " " + e.comment) : null)));
+  }
+
+  // --- moving and judging ------------------------------------------------------------------
+  async function goTo(i) {
+    if (i < 0 || i >= state.total) { toast(i < 0 ? "start of the queue" : "end of the queue"); return; }
+    const row = await ensureRow(i);
+    if (row) await open(row.id, i);
   }
 
   function step(delta) {
-    const ids = state.queue.map((d) => d.id);
-    const i = state.current ? ids.indexOf(state.current.id) : -1;
-    if (delta < 0 && i <= 0 && state.history.length) return open(state.history.pop(), { push: false });
-    const j = i + delta;
-    if (j >= 0 && j < ids.length) return open(ids[j]);
-    toast(delta > 0 ? "end of the queue" : "start of the queue");
+    if (state.index < 0) {
+      if (delta > 0 && state.total) return goTo(0);
+      toast("this pose is not in the queue: J opens the queue's first pose");
+      return;
+    }
+    return goTo(state.index + delta);
   }
 
-  async function verdict(value) {
-    const d = state.current; if (!d) return;
-    const comment = document.getElementById("comment").value;
-    await api(`/detections/${d.id}/reviews`, { method: "POST", body: { verdict: value, comment } });
-    toast(`${value.replace("_", " ")} · sol ${d.sol} ${d.pose_key}`);
-    const before = state.queue.map((x) => x.id);
-    const at = before.indexOf(d.id);
-    await loadQueue();
-    const now = new Set(state.queue.map((x) => x.id));
-    // The next detection after this one in the old order that is still queued.
-    const following = before.slice(at + 1).find((id) => now.has(id) && id !== d.id);
-    if (following !== undefined) return open(following);
-    if (state.queue.length && !now.has(d.id)) return open(state.queue[0].id);
-    if (state.queue.length && now.has(d.id)) return open(d.id, { push: false });
-    toast("queue empty: nothing left to review with these filters");
-    return open(d.id, { push: false });
+  function verdict(value) {
+    const pose = state.shown;
+    if (!pose || viewer.dataset.state !== "ready") {
+      toast(viewer.dataset.state === "loading" ? "wait: the pose's images are still loading" : "no pose to judge");
+      return;
+    }
+    const d = pose.d; const index = state.index;
+    const comment = $("comment").value;
+    const saved = api(`/detections/${d.id}/reviews`, { method: "POST", body: { verdict: value, comment } });
+    const entry = { id: d.id, index, value, label: `sol ${d.sol} ${d.pose_key}`, saved };
+    state.undo.push(entry);
+    forget(d.id);
+    if (index >= 0 && state.rows[index]) state.rows[index] = { ...state.rows[index], my_verdict: value };
+    saved.then(() => toast(`${value.replace("_", " ")} · ${entry.label}`, { label: "Undo", run: undo }), (error) => {
+      state.undo = state.undo.filter((x) => x !== entry);
+      if (index >= 0 && state.rows[index]) state.rows[index] = { ...state.rows[index], my_verdict: d.my_verdict };
+      renderQueue();
+      KV.showError(new Error(`the verdict on ${entry.label} was not saved: ${error.message}`));
+    });
+    if (index >= 0 && index + 1 < state.total) return goTo(index + 1);
+    renderQueue();
+    return saved.then(() => open(d.id, index), () => {}).then(() => {
+      if (index >= 0) toast(`${value.replace("_", " ")} · ${entry.label} · end of the queue`, { label: "Undo", run: undo });
+    });
+  }
+
+  async function undo() {
+    const last = state.undo.pop();
+    if (!last) { toast("nothing to undo"); return; }
+    try {
+      const review = await last.saved;
+      await api(`/detections/${last.id}/reviews/undo`, { method: "POST", body: { version: review.version } });
+    } catch (error) {
+      KV.showError(error);
+      return;
+    }
+    forget(last.id);
+    toast(`undone: ${last.value.replace("_", " ")} on ${last.label}`);
+    await open(last.id, last.index);
   }
 
   for (const b of document.querySelectorAll("button.verdict")) b.onclick = () => verdict(b.dataset.verdict);
-  document.getElementById("next").onclick = () => step(1);
-  document.getElementById("prev").onclick = () => step(-1);
+  $("next").onclick = () => step(1);
+  $("prev").onclick = () => step(-1);
+
+  // --- help ----------------------------------------------------------------------------------
+  const help = $("help");
+  function setHelp(on) {
+    help.hidden = !on;
+    if (on) $("help-close").focus();
+  }
+  $("help-open").onclick = () => setHelp(true);
+  $("help-close").onclick = () => setHelp(false);
+  help.addEventListener("click", (event) => { if (event.target === help) setHelp(false); });
 
   document.addEventListener("keydown", (event) => {
+    if (!help.hidden) {
+      if (event.key === "Escape" || event.key === "?") { event.preventDefault(); setHelp(false); }
+      return;
+    }
     if (event.target.matches("input, select, textarea")) {
       if (event.key === "Escape") event.target.blur();
       if (event.key === "Enter" && event.target.id === "comment") event.target.blur();
       return;
     }
+    if ((event.ctrlKey || event.metaKey) && event.key.toLowerCase() === "z") { event.preventDefault(); undo(); return; }
     if (event.ctrlKey || event.metaKey || event.altKey) return;
     const keys = {
       f: () => verdict("found"), n: () => verdict("not_found"), u: () => verdict("unsure"),
       j: () => step(1), ArrowRight: () => step(1), k: () => step(-1), ArrowLeft: () => step(-1),
       o: () => setOverlays(!state.overlays), "+": () => zoomBoth(1.5), "=": () => zoomBoth(1.5),
-      "-": () => zoomBoth(1 / 1.5), 0: fitBoth, z: () => focusBoth(),
-      c: () => document.getElementById("comment").focus(),
+      "-": () => zoomBoth(1 / 1.5), 0: fitBoth, z: () => focusBoth(), "?": () => setHelp(true),
+      c: () => $("comment").focus(),
     };
     const action = keys[event.key];
     if (action) { event.preventDefault(); action(); }
   });
 
+  // --- start, apply, back to the queue -------------------------------------------------------
+  function emptyMessage() {
+    const f = state.filters;
+    return f.queue === "true" || f.mine_unreviewed === "true"
+      ? "Untick \"needs review\" and \"not yet reviewed by me\" to browse every detection, or widen the filters."
+      : "No detection matches: widen the filters.";
+  }
+
+  async function openFirst() {
+    const rows = await loadQueue();
+    if (rows.length) return open(rows[0].id, 0);
+    const any = await api("/detections?limit=1");
+    return any.length ? clearViewer("Nothing to review with these filters", emptyMessage())
+      : clearViewer("No detections yet", "Run a detect job for a dataset and model set from the dashboard; its detections queue here.");
+  }
+
+  async function backToQueue() {
+    history.replaceState(null, "", pageUrl());
+    await openFirst();
+  }
+
   form.addEventListener("submit", async (event) => {
     event.preventDefault();
-    const url = new URL(location.href);
-    url.search = query(formParams(form));
-    history.replaceState(null, "", url);
-    const q = await loadQueue();
-    if (q.length) open(q[0].id, { push: false });
+    const filters = readFilters();
+    const problem = filterProblem(filters);
+    showFilterError(problem);
+    if (problem) return;
+    state.filters = filters;
+    history.replaceState(null, "", pageUrl());
+    try {
+      await openFirst();
+    } catch (error) {
+      clearViewer("The filters were refused", error.message);
+    }
   });
 
-  loadQueue().then(async (q) => {
-    if (wanted) return open(Number(wanted), { push: false });
-    if (q.length) return open(q[0].id, { push: false });
-    const any = await api("/detections?limit=1");
-    document.getElementById("pose-title").textContent = any.length ? "Nothing to review with these filters" : "No detections yet";
-    document.getElementById("pose-sub").textContent = !any.length
-      ? "Run a detect job for a dataset and model set from the dashboard; its detections queue here."
-      : form.queue.checked || form.mine_unreviewed.checked
-        ? "Untick \"needs review\" and \"not yet reviewed by me\" to browse every detection, or widen the filters."
-        : "No detection matches: widen the filters.";
-  }).catch(KV.showError);
+  async function start() {
+    const params = new URLSearchParams(location.search);
+    fillForm(form, params);
+    state.filters = readFilters();
+    const problem = filterProblem(state.filters);
+    showFilterError(problem);
+    if (problem) return clearViewer("The filters in the link are not valid", problem[1]);
+    const wanted = Number(params.get("detection"));
+    const from = params.get("from") || "";
+    if (!wanted) return openFirst();
+    const [position] = await Promise.all([
+      api("/detections/position" + query({ ...state.filters, detection_id: wanted })), loadQueue()]);
+    if (position.index >= 0) await ensureRow(position.index);
+    return open(wanted, position.index, { context: from });
+  }
+
+  start().catch((error) => {
+    KV.showError(error);
+    if (!state.shown) clearViewer("The queue could not be loaded", error.message);
+  });
 })();

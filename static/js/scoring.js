@@ -51,7 +51,7 @@
     const n = report.reviewers.length;
     document.getElementById("agreement-count").textContent = n === 0 ? "no reviewer has" : n === 1 ? `only one reviewer (${report.reviewers[0]}) has` : `${n} reviewers have`;
     fillTable(document.getElementById("disagreements"), report.disagreements.map((d) => el("tr", {},
-      el("td", {}, el("a", { href: "/review" + query({ detection: d.detection_id, queue: "", mine_unreviewed: "" }) }, d.pose_key)),
+      el("td", {}, el("a", { href: KV.reviewLink(d.detection_id, { dataset_id: form.dataset_id.value, model_set_id: form.model_set_id.value, from: "scoring" }) }, d.pose_key)),
       cell(d.sol), el("td", {}, d.data_set), el("td", {}, pill(d.auto_verdict || "none", d.auto_verdict)),
       cell(d.n_found), cell(d.n_not_found), cell(d.n_unsure),
       el("td", {}, d.verdicts ? Object.entries(d.verdicts).map(([k, v]) => `${k}: ${v}`).join(", ") : "hidden (blind)"))));

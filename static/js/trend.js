@@ -65,7 +65,7 @@
         const d2 = dx * dx + dy * dy;
         if (d2 < bestD) { bestD = d2; best = p; }
       });
-      if (best) location.href = "/review" + query({ detection: best.detection_id, queue: "", mine_unreviewed: "", model_set_id: data.model_set.id, dataset_id: form.dataset_id.value });
+      if (best) location.href = KV.reviewLink(best.detection_id, { model_set_id: data.model_set.id, dataset_id: form.dataset_id.value, from: "trend" });
     });
     u.over.title = "click a point to open its pose";
     plots.push(u);

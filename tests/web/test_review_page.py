@@ -108,7 +108,10 @@ def test_review_overlays_verdict_by_key_and_scoring_changes(
     page.wait_for_function(f"document.getElementById('viewer').dataset.detection !== '{first}'")
     second = int(page.get_attribute("#viewer", "data-detection"))
     assert second == queue[1]["id"], "the queue advances to the next most suspect detection"
-    page.wait_for_function("document.querySelectorAll('#queue-list li').length === 3")
+    # The queue keeps its order for the session: the judged pose stays, marked as judged.
+    page.wait_for_selector(f"#queue-list li.judged[data-id='{first}']")
+    assert page.locator("#queue-list li").count() == 4
+    assert page.inner_text("#queue-position") == "2 of 4"
     reviews = server.api(f"/detections/{first}/reviews")
     assert [(r["reviewer"], r["verdict"]) for r in reviews] == [("ann", "found")]
 
