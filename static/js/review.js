@@ -530,6 +530,7 @@
     state.undo.push(entry);
     forget(d.id);
     if (index >= 0 && state.rows[index]) state.rows[index] = { ...state.rows[index], my_verdict: value };
+    renderQueue();
     saved.then(() => toast(`${value.replace("_", " ")} · ${entry.label}`, { label: "Undo", run: undo }), (error) => {
       state.undo = state.undo.filter((x) => x !== entry);
       if (index >= 0 && state.rows[index]) state.rows[index] = { ...state.rows[index], my_verdict: d.my_verdict };
@@ -537,7 +538,6 @@
       KV.showError(new Error(`the verdict on ${entry.label} was not saved: ${error.message}`));
     });
     if (index >= 0 && index + 1 < state.total) return goTo(index + 1);
-    renderQueue();
     return saved.then(() => open(d.id, index), () => {}).then(() => {
       if (index >= 0) toast(`${value.replace("_", " ")} · ${entry.label} · end of the queue`, { label: "Undo", run: undo });
     });
@@ -627,7 +627,8 @@
     try {
       await openFirst();
     } catch (error) {
-      clearViewer("The filters were refused", error.message);
+      KV.showError(error);
+      clearViewer("The queue could not be loaded", error.message);
     }
   });
 
