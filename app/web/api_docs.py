@@ -1,8 +1,8 @@
-"""The API documentation pages, served from the vendored Swagger UI and ReDoc (works offline).
+"""The API documentation page, served from the vendored Swagger UI (works offline).
 
-``/docs`` (Swagger UI) and ``/redoc`` (ReDoc) read ``/openapi.json``; their scripts and styles
-come from ``static/vendor`` and the page's own ``static/js/api_docs.js``, nothing inline and
-nothing from a CDN.
+``/docs`` reads ``/openapi.json``; its script and style come from ``static/vendor/swagger-ui``
+and the page's own ``static/js/api_docs.js``, nothing inline and nothing from a CDN. There is
+no ReDoc page: ReDoc's bundle always fetches its logo from a CDN.
 """
 
 from __future__ import annotations
@@ -21,8 +21,3 @@ router = APIRouter(include_in_schema=False)
 @router.get("/docs", response_class=HTMLResponse)
 def swagger_ui_page(request: Request) -> Response:
     return templates.TemplateResponse(request, "api_docs.html", {"version": __version__})
-
-
-@router.get("/redoc", response_class=HTMLResponse)
-def redoc_page(request: Request) -> Response:
-    return templates.TemplateResponse(request, "redoc.html", {"version": __version__})
