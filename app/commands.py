@@ -34,7 +34,7 @@ def add_arguments(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
     )
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (127.0.0.1)")
     p.add_argument("--port", type=int, default=8000, help="port to listen on (8000)")
-    p.add_argument("--poses", type=int, default=24, help="simulated poses per rover (24)")
+    p.add_argument("--poses", type=int, default=150, help="simulated poses per rover (150)")
     p.add_argument("--seed", type=int, default=2004, help="simulation seed (2004)")
     p.set_defaults(handler=cmd_demo)
 
@@ -71,12 +71,12 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
     settings = get_settings()
     log.info("data folder %s", settings.data_dir.resolve())
-    seeded = seed_demo(settings, n_poses=args.poses, seed=args.seed, workers=settings.workers)
+    seeded = seed_demo(settings, n_poses=args.poses, seed=args.seed)
     if seeded is None:
         log.info("the data folder already has datasets: serving them as they are")
     else:
         start_follow_up(settings, seeded)
-        log.info("queued the ingest and detect jobs: the dashboard shows their progress")
+        log.info("queued the simulation; ingest, detect and refit jobs follow (see the dashboard)")
     url = f"http://{args.host}:{args.port}/"
     accounts = ", ".join(f"{u} / {p} ({r})" for u, p, r in DEMO_ACCOUNTS)
     sys.stdout.write(f"KVRes demo at {url}\nlog in as {accounts}\n")

@@ -1,46 +1,63 @@
-"""``kvres demo``: the review web app with a simulated demo mission for both rovers.
+"""``kvres demo``: the review web app with a simulated mission for each rover.
 
-When the data folder holds no dataset yet, :func:`seed_demo` renders a small simulated mission
-for MER-A and MER-B (:func:`kvres_core.sim.simulate`, both at once in a process pool) into
-``DATA_DIR/datasets/``, adds the demo accounts, and queues an ingest job per mission; once the
-server's job runner has ingested a mission, :func:`queue_detections` queues its detect job for
-each of its model sets. The dashboard shows those jobs' progress; the queue fills as they run.
+The story of the seed paper, told by the demo's data: each rover's mission spans sols 0-900,
+at half resolution before sol 160, with the right hazcam shifted after landing (which the
+``atlo`` models do not know, so some residuals exceed the 10 mm spec) and glints and shadows
+that fool the detector now and then (false positives worth triaging). Two refits follow:
+``hips`` from the training sol's accepted detections only, ``hips2`` from every sol below 600.
+The trend and compare pages then show ATLO worst, HIPS better and HIPS2 best on the sols
+neither was fitted on.
+
+When the data folder holds no dataset, :func:`seed_demo` adds the demo accounts and queues a
+``simulate`` job (both missions rendered in the job runner's pool, progress on the dashboard);
+:func:`follow_up` then queues, as each step finishes, the ingest, detect and refit jobs. A
+second start finds the datasets and serves them as they are.
 """
 
 from __future__ import annotations
 
 import logging
-import multiprocessing
 import threading
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.core.config import Settings
 from app.core.db import make_engine, make_session_factory, session_scope, upgrade_database
+from app.core.errors import AppError
 from app.jobs.kinds import JOB_KINDS
-from app.models import Dataset, Job
+from app.models import CameraModelSet, Dataset, Job
 from app.services.jobs import create_job
+from app.services.refit import start_refit
 from app.services.users import create_user, get_user_by_name
 
 __all__ = [
     "DEMO_ACCOUNTS",
+    "DEMO_POSES",
+    "DEMO_REFITS",
     "DEMO_RIGS",
+    "DemoJobs",
     "DemoSeed",
-    "queue_detections",
+    "follow_up",
     "seed_demo",
-    "simulate_mission",
     "start_follow_up",
 ]
 
 log = logging.getLogger("kvres")
 
 DEMO_RIGS: tuple[str, ...] = ("mera", "merb")
+DEMO_POSES = 150
+"""Poses per rover: about a fifth on the training sol, the rest spread over sols 0-900."""
+DEMO_REFITS: tuple[tuple[str, dict[str, Any]], ...] = (
+    ("hips", {"data_sets": ["training"]}),
+    ("hips2", {"sol_max": 599}),
+)
+"""(name, data window) of the refits of ``atlo`` the demo queues once ``atlo`` is detected."""
 DEMO_ACCOUNTS: tuple[tuple[str, str, str], ...] = (
     ("demo", "kvres-demo", "reviewer"),
     ("admin", "kvres-admin", "admin"),
@@ -52,17 +69,19 @@ scoring page's agreement section can be tried by reviewing as both."""
 
 @dataclass(frozen=True)
 class DemoSeed:
-    """What :func:`seed_demo` did: the mission folders and the ingest jobs it queued."""
+    """What :func:`seed_demo` did: the mission folders and the simulate job it queued."""
 
     folders: tuple[Path, ...]
-    ingest_job_ids: tuple[int, ...]
+    simulate_job_id: int
 
 
-def simulate_mission(rig: str, out_dir: str, n_poses: int, seed: int) -> str:
-    """Work function (a pool process): render one rover's mission; returns its folder."""
-    from kvres_core.sim import simulate
+@dataclass
+class DemoJobs:
+    """The jobs :func:`follow_up` waited for or queued, by kind (ids in order)."""
 
-    return str(simulate("mission", seed=seed, out_dir=out_dir, n_poses=n_poses, rig=rig).path)
+    ingest: list[int] = field(default_factory=list)
+    detect: list[int] = field(default_factory=list)
+    refit: list[int] = field(default_factory=list)
 
 
 def _has_datasets(sessions: sessionmaker[Session]) -> bool:
@@ -80,12 +99,12 @@ def _add_accounts(sessions: sessionmaker[Session]) -> None:
 def seed_demo(
     settings: Settings,
     *,
-    n_poses: int = 24,
+    n_poses: int = DEMO_POSES,
     seed: int = 2004,
     rigs: Sequence[str] = DEMO_RIGS,
-    workers: int = 2,
+    nuisance_scale: float = 1.5,
 ) -> DemoSeed | None:
-    """Seed an empty data folder (module docstring); None when it already has datasets.
+    """Queue the simulation of an empty data folder's missions; None when it has datasets.
 
     The demo accounts are added in either case (when missing).
     """
@@ -98,87 +117,151 @@ def seed_demo(
         if _has_datasets(sessions):
             return None
         root = (settings.data_dir / "datasets").resolve()
-        folders = [root / f"{rig}-demo-seed{seed + i}" for i, rig in enumerate(rigs)]
-        started = time.perf_counter()
-        log.info("simulating the demo mission: %d poses for each of %s", n_poses, ", ".join(rigs))
-        context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(min(workers, len(rigs)), mp_context=context) as pool:
-            done = list(
-                pool.map(
-                    simulate_mission,
-                    rigs,
-                    [str(f) for f in folders],
-                    [n_poses] * len(rigs),
-                    [seed + i for i in range(len(rigs))],
-                )
-            )
-        log.info("simulated %d missions in %.0f s", len(done), time.perf_counter() - started)
+        folders = tuple(root / f"{rig}-demo-seed{seed + i}" for i, rig in enumerate(rigs))
+        missions = [
+            {"rig": rig, "folder": str(folder), "n_poses": n_poses, "seed": seed + i}
+            for i, (rig, folder) in enumerate(zip(rigs, folders, strict=True))
+        ]
         with session_scope(sessions) as session:
             admin = get_user_by_name(session=session, username=DEMO_ACCOUNTS[1][0])
-            jobs = [
-                create_job(
-                    session=session,
-                    kind="ingest",
-                    params={"path": path, "name": Path(path).name},
-                    user=admin,
-                    kinds=list(JOB_KINDS),
-                )
-                for path in done
-            ]
+            job = create_job(
+                session=session,
+                kind="simulate",
+                params={"missions": missions, "nuisance_scale": nuisance_scale},
+                user=admin,
+                kinds=list(JOB_KINDS),
+            )
             session.flush()
-            ids = tuple(j.id for j in jobs)
-        return DemoSeed(tuple(Path(p) for p in done), ids)
+            job_id = job.id
+        log.info("queued the simulation of %d poses for each of %s", n_poses, ", ".join(rigs))
+        return DemoSeed(folders, job_id)
     finally:
         engine.dispose()
 
 
-def queue_detections(
-    settings: Settings,
-    ingest_job_ids: Sequence[int],
-    *,
-    poll_s: float = 0.5,
-    timeout_s: float = 3600.0,
-) -> list[int]:
-    """Wait for the ingest jobs, then queue a detect job per ingested dataset and model set."""
-    engine = make_engine(settings.resolved_database_url)
-    queued: list[int] = []
-    pending = set(ingest_job_ids)
-    deadline = time.monotonic() + timeout_s
-    try:
-        sessions = make_session_factory(engine)
-        while pending and time.monotonic() < deadline:
-            with session_scope(sessions) as session:
+class _Waiter:
+    """Polls the job table until the given jobs end (or the deadline passes)."""
+
+    def __init__(self, sessions: sessionmaker[Session], poll_s: float, timeout_s: float) -> None:
+        self.sessions = sessions
+        self.poll_s = poll_s
+        self.deadline = time.monotonic() + timeout_s
+
+    def wait(self, ids: Sequence[int]) -> dict[int, dict[str, Any]]:
+        """The result of each job that succeeded; failures are logged and left out."""
+        pending, results = set(ids), {}
+        while pending and time.monotonic() < self.deadline:
+            with session_scope(self.sessions) as session:
                 for job in session.scalars(select(Job).where(Job.id.in_(pending))):
                     if job.status in ("failed", "cancelled"):
-                        log.warning("demo: ingest job %d %s", job.id, job.status)
+                        log.warning("demo: %s job %d %s", job.kind, job.id, job.status)
                         pending.discard(job.id)
-                    elif job.status == "succeeded" and job.result:
+                    elif job.status == "succeeded":
+                        results[job.id] = dict(job.result or {})
                         pending.discard(job.id)
-                        for model_set in job.result.get("model_sets", []):
-                            detect = create_job(
-                                session=session,
-                                kind="detect",
-                                params={
-                                    "dataset_id": job.result["dataset_id"],
-                                    "model_set_id": model_set["id"],
-                                },
-                                user=None,
-                                kinds=list(JOB_KINDS),
-                            )
-                            session.flush()
-                            queued.append(detect.id)
             if pending:
-                time.sleep(poll_s)
+                time.sleep(self.poll_s)
+        return results
+
+
+def _queue_detects(
+    sessions: sessionmaker[Session], ingested: Sequence[dict[str, Any]]
+) -> list[int]:
+    ids: list[int] = []
+    with session_scope(sessions) as session:
+        for result in ingested:
+            for model_set in result.get("model_sets", []):
+                job = create_job(
+                    session=session,
+                    kind="detect",
+                    params={"dataset_id": result["dataset_id"], "model_set_id": model_set["id"]},
+                    user=None,
+                    kinds=list(JOB_KINDS),
+                )
+                session.flush()
+                ids.append(job.id)
+    return ids
+
+
+def _queue_refits(
+    sessions: sessionmaker[Session], ingested: Sequence[dict[str, Any]], subset: str
+) -> list[int]:
+    ids: list[int] = []
+    with session_scope(sessions) as session:
+        admin = get_user_by_name(session=session, username=DEMO_ACCOUNTS[1][0])
+        if admin is None:
+            return ids
+        for result in ingested:
+            dataset = session.get(Dataset, result["dataset_id"])
+            atlo = next((m for m in result.get("model_sets", []) if m["name"] == "atlo"), None)
+            model_set = None if atlo is None else session.get(CameraModelSet, atlo["id"])
+            if dataset is None or model_set is None:
+                continue
+            for name, window in DEMO_REFITS:
+                params: dict[str, Any] = {
+                    "subset": subset,
+                    "weights": "unity",
+                    "loss": "linear",
+                    "name": name,
+                    "sol_min": None,
+                    "sol_max": None,
+                    "data_sets": None,
+                    "resolution": None,
+                    "target_m": None,
+                    **window,
+                }
+                try:
+                    job = start_refit(
+                        session=session,
+                        user=admin,
+                        dataset=dataset,
+                        model_set=model_set,
+                        params=params,
+                        kinds=list(JOB_KINDS),
+                    )
+                except AppError as exc:
+                    log.warning("demo: no %s refit of %s: %s", name, dataset.name, exc.detail)
+                    continue
+                ids.append(job.id)
+    return ids
+
+
+def follow_up(
+    settings: Settings,
+    simulate_job_id: int,
+    *,
+    subset: str = "pose+intrinsics",
+    poll_s: float = 0.5,
+    timeout_s: float = 3600.0,
+) -> DemoJobs:
+    """Wait for each step of the demo and queue the next: ingest, detect, refit.
+
+    A refit's own detect job is queued by the refit (:func:`app.services.refit.store_refit`);
+    its id is in ``detect`` too.
+    """
+    engine = make_engine(settings.resolved_database_url)
+    jobs = DemoJobs()
+    try:
+        sessions = make_session_factory(engine)
+        waiter = _Waiter(sessions, poll_s, timeout_s)
+        simulated = waiter.wait([simulate_job_id]).get(simulate_job_id, {})
+        jobs.ingest = [int(i) for i in simulated.get("ingest_jobs", {}).values()]
+        ingested = list(waiter.wait(jobs.ingest).values())
+        jobs.detect = _queue_detects(sessions, ingested)
+        waiter.wait(jobs.detect)
+        jobs.refit = _queue_refits(sessions, ingested, subset)
+        refitted = waiter.wait(jobs.refit)
+        jobs.detect += [int(r["detect_job_id"]) for r in refitted.values() if "detect_job_id" in r]
     finally:
         engine.dispose()
-    return queued
+    return jobs
 
 
 def start_follow_up(settings: Settings, seed: DemoSeed) -> threading.Thread:
-    """Run :func:`queue_detections` in a daemon thread (the server runs meanwhile)."""
+    """Run :func:`follow_up` in a daemon thread (the server runs meanwhile)."""
     thread = threading.Thread(
-        target=queue_detections,
-        args=(settings, seed.ingest_job_ids),
+        target=follow_up,
+        args=(settings, seed.simulate_job_id),
         name="kvres-demo-seed",
         daemon=True,
     )

@@ -1,4 +1,4 @@
-"""The job kinds of this version: ingest, detect, export, refit, diagnose."""
+"""The job kinds of this version: ingest, detect, export, refit, diagnose, simulate."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ from app.services.ingest import finish_ingest, plan_ingest, read_folder, store_i
 from app.services.pipeline import run_pipeline
 from app.services.processing import finish_detect, plan_detect, store_detect
 from app.services.refit import finish_refit, plan_refit, run_refit, store_refit
+from app.services.simulate import finish_simulate, plan_simulate, render_mission, store_simulate
 
 __all__ = ["JOB_KINDS"]
 
@@ -20,5 +21,6 @@ JOB_KINDS: dict[str, JobKind] = {
         JobKind("export", plan_export, write_export, store_export, finish_export),
         JobKind("refit", plan_refit, run_refit, store_refit, finish_refit),
         JobKind("diagnose", plan_diagnose, run_diagnosis, store_diagnose, finish_diagnose),
+        JobKind("simulate", plan_simulate, render_mission, store_simulate, finish_simulate),
     )
 }

@@ -1,43 +1,53 @@
-"""``kvres demo``'s seeding: a simulated mission, the demo accounts, ingest and detect jobs."""
+"""``kvres demo``'s seeding: a simulate job, the demo accounts, then ingest, detect, refit."""
 
 from __future__ import annotations
 
 from fastapi.testclient import TestClient
 
 from app.core.config import Settings
-from app.demo import DEMO_ACCOUNTS, queue_detections, seed_demo
+from app.demo import DEMO_ACCOUNTS, DEMO_REFITS, follow_up, seed_demo
 from app.main import create_app
 from kvres_core.dataset import read_dataset
 from tests.factories import login, wait_for_job
 
 
-def test_seed_demo_simulates_ingests_and_detects_once(settings: Settings) -> None:
-    seeded = seed_demo(settings, n_poses=3, seed=7, rigs=("mera",), workers=1)
+def test_seed_demo_simulates_ingests_detects_and_refits_once(settings: Settings) -> None:
+    seeded = seed_demo(settings, n_poses=40, seed=7, rigs=("mera",))
     assert seeded is not None
     (folder,) = seeded.folders
     assert folder.name == "mera-demo-seed7"
-    dataset = read_dataset(folder)
-    assert len(dataset.poses) == 3 and not dataset.problems
-    assert len(seeded.ingest_job_ids) == 1
 
     with TestClient(create_app(settings)) as client:
-        detect_ids = queue_detections(settings, seeded.ingest_job_ids, poll_s=0.05, timeout_s=60)
-        # one detect job per model set of the mission
-        assert len(detect_ids) == len(dataset.model_sets) >= 1
+        jobs = follow_up(
+            settings, seeded.simulate_job_id, subset="pose", poll_s=0.05, timeout_s=600
+        )
+        dataset = read_dataset(folder)
+        assert len(dataset.poses) == 40 and not dataset.problems
+        sols = [p.sol for p in dataset.poses]
+        assert min(sols) < 160 <= max(sols)  # half resolution before sol 160, full after
+        assert {p.resolution for p in dataset.poses} == {"half", "full"}
+        assert len(jobs.ingest) == 1
         admin, password, _ = next(a for a in DEMO_ACCOUNTS if a[2] == "admin")
         login(client, admin, password)
-        for job_id in detect_ids:
-            assert wait_for_job(client, job_id, timeout_s=120)["status"] == "succeeded"
-        rows = client.get("/api/v1/detections", params={"limit": 500}).json()
-        assert len(rows) == 3 * len(dataset.model_sets)
+        simulate = client.get(f"/api/v1/jobs/{seeded.simulate_job_id}").json()
+        assert (simulate["progress_done"], simulate["progress_total"]) == (1, 1)
+        # atlo, then one refit per demo window, each detected
+        assert len(jobs.refit) == len(DEMO_REFITS)
+        for job_id in jobs.refit + jobs.detect:
+            assert wait_for_job(client, job_id, timeout_s=300)["status"] == "succeeded"
+        sets = sorted(m["name"] for m in client.get("/api/v1/model-sets").json())
+        assert sets == ["atlo", "hips", "hips2"]
+        assert len(jobs.detect) == 3
+        rows = client.get("/api/v1/detections", params={"limit": 1000}).json()
+        assert len(rows) == 3 * 40
+        for job_id in jobs.refit:
+            window = client.get(f"/api/v1/jobs/{job_id}").json()["params"]
+            assert window["data_sets"] == ["training"] or window["sol_max"] == 599
 
-        # every demo account logs in; the two reviewers are distinct reviewers
-        reviewers = [a for a in DEMO_ACCOUNTS if a[2] == "reviewer"]
-        assert len(reviewers) >= 2
         for username, password, role in DEMO_ACCOUNTS:
             client.post("/api/v1/logout")
             login(client, username, password)
             assert client.get("/api/v1/session").json()["user"]["role"] == role
 
     # a second start reuses the data: nothing is simulated or queued again
-    assert seed_demo(settings, n_poses=3, seed=7, rigs=("mera",), workers=1) is None
+    assert seed_demo(settings, n_poses=40, seed=7, rigs=("mera",)) is None
