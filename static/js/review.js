@@ -14,7 +14,7 @@
   const { api, el, num, pill, query, fillForm, toast } = KV;
   const SVG = "http://www.w3.org/2000/svg";
   const BLANK = "data:image/svg+xml," + encodeURIComponent('<svg xmlns="http://www.w3.org/2000/svg" width="1" height="1"/>');
-  const PAGE = 100;
+  const PAGE = Math.min(1000, Math.max(1, Number(new URLSearchParams(location.search).get("page_size")) || 100));
   const PRELOAD = 2;
   const FOCUS_ZOOM = 4;
   const form = document.getElementById("queue-filters");
@@ -23,7 +23,7 @@
   const $ = (id) => document.getElementById(id);
   const me = ($("username") || {}).textContent || "";
   const state = {
-    filters: {}, total: 0, rows: [], pages: new Map(), index: -1, shown: null, seq: 0,
+    filters: {}, total: 0, rows: [], more: null, index: -1, shown: null, seq: 0,
     cache: new Map(), undo: [], view: { z: 1, cx: 0, cy: 0 }, size: [1024, 1024], overlays: true,
   };
   /* Drawers of the overlay layer, each (layer, overlay, detection, side); another may be added. */
@@ -83,32 +83,39 @@
   }
 
   // --- the queue (paged) -------------------------------------------------------------------
-  function loadPage(p) {
-    if (!state.pages.has(p)) {
+  // The list is a snapshot in the order it was first given: judged rows stay in it (marked), so
+  // J/K and "n of N" keep their meaning. The server's queue shrinks as verdicts take rows out of
+  // it, so the next page starts that many rows earlier, and rows already listed are skipped.
+  function loadMore() {
+    if (!state.more) {
+      const shift = state.rows.filter((r) => r.judgedHere).length;
       let total = null;
-      const request = api("/detections" + query({ ...state.filters, offset: p * PAGE, limit: PAGE }), {
+      state.more = api("/detections" + query({ ...state.filters, offset: Math.max(0, state.rows.length - shift), limit: PAGE }), {
         onResponse: (r) => { total = r.headers.get("X-Total-Count"); },
       }).then((rows) => {
-        rows.forEach((row, i) => { state.rows[p * PAGE + i] = row; });
-        if (total !== null) state.total = Number(total);
+        const listed = new Set(state.rows.map((r) => r.id));
+        const fresh = rows.filter((r) => !listed.has(r.id));
+        state.rows.push(...fresh);
+        if (state.rows.length === fresh.length) state.total = Number(total);
+        if (!fresh.length) state.total = state.rows.length; // the end: nothing more to list
         renderQueue();
-        return rows;
-      });
-      request.catch(() => state.pages.delete(p));
-      state.pages.set(p, request);
+        return fresh.length;
+      }).finally(() => { state.more = null; });
     }
-    return state.pages.get(p);
+    return state.more;
   }
 
   async function ensureRow(i) {
-    for (let p = 0; p <= Math.floor(i / PAGE); p++) await loadPage(p);
+    while (i >= state.rows.length && state.rows.length < state.total) {
+      if (!(await loadMore())) break;
+    }
     return state.rows[i];
   }
 
   async function loadQueue() {
-    state.rows = []; state.pages = new Map(); state.total = 0;
+    state.rows = []; state.total = 0; state.more = null;
     try {
-      await loadPage(0);
+      await loadMore();
       showFilterError(null);
     } catch (error) {
       showFilterError([null, error.message]);
@@ -153,11 +160,11 @@
     bar.querySelector("span").textContent = `${n} of ${state.total} judged by you`;
   }
 
-  $("queue-more").onclick = () => loadPage(Math.ceil(state.rows.length / PAGE)).catch(KV.showError);
+  $("queue-more").onclick = () => loadMore().catch(KV.showError);
   document.querySelector(".sidebar").addEventListener("scroll", (event) => {
     const s = event.currentTarget;
     if (s.scrollTop + s.clientHeight > s.scrollHeight - 200 && state.rows.length < state.total) {
-      loadPage(Math.ceil(state.rows.length / PAGE)).catch(KV.showError);
+      loadMore().catch(KV.showError);
     }
   });
 
@@ -529,7 +536,7 @@
     const entry = { id: d.id, index, value, label: `sol ${d.sol} ${d.pose_key}`, saved };
     state.undo.push(entry);
     forget(d.id);
-    if (index >= 0 && state.rows[index]) state.rows[index] = { ...state.rows[index], my_verdict: value };
+    if (index >= 0 && state.rows[index]) state.rows[index] = { ...state.rows[index], my_verdict: value, judgedHere: true };
     renderQueue();
     saved.then(() => toast(`${value.replace("_", " ")} · ${entry.label}`, { label: "Undo", run: undo }), (error) => {
       state.undo = state.undo.filter((x) => x !== entry);

@@ -109,9 +109,7 @@ def test_verdict_keys_during_a_slow_image_never_judge_the_previous_pose(
         href = page.get_attribute(f"#view-{side} image.frame", "href") or ""
         assert href.startswith("blob:"), "the shown image is the one loaded for this pose"
     page.keyboard.press("n")
-    page.wait_for_function(
-        "document.querySelectorAll('#queue-list li.judged').length === 2", timeout=10_000
-    )
+    page.wait_for_function("document.getElementById('toast').textContent.includes('not found')")
     assert [r["verdict"] for r in reviewer.my_reviews(second)] == ["not_found"]
     assert [(r["verdict"], r["version"]) for r in reviewer.my_reviews(first)] == [("found", 1)]
 
@@ -418,3 +416,27 @@ def test_a_rejected_detection_says_which_rule_rejected_it(
             assert page.locator("#metrics-table td.fail").count() == len(failing)
         else:
             assert text == ""
+
+
+def test_the_queue_pages_without_skipping_rows_as_verdicts_shrink_it(
+    page: Any, live_server: LiveServer, reviewer: Reviewer
+) -> None:
+    server = live_server
+    ids = _all_ids(reviewer)
+    path = f"/review?dataset_id={server.dataset_id}&queue=false&mine_unreviewed=true&page_size=2"
+    log_in(page, server, reviewer.name, next_path=path)
+    page.wait_for_selector("#viewer[data-state='ready']")
+    assert page.inner_text("#queue-count") == str(len(ids))
+    seen = [_shown(page)]
+    for _ in range(len(ids) - 1):
+        page.keyboard.press("f")
+        page.wait_for_function(
+            "(id) => { const v = document.getElementById('viewer');"
+            " return v.dataset.state === 'ready' && v.dataset.detection !== String(id); }",
+            arg=seen[-1],
+        )
+        seen.append(_shown(page))
+    assert seen == ids, "every row once, in the queue's order, across the pages"
+    assert page.locator("#queue-list li").count() == len(ids)
+    assert page.inner_text("#queue-position") == f"{len(ids)} of {len(ids)}"
+    assert page.locator("#queue-more").is_hidden()
