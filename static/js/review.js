@@ -23,7 +23,7 @@
   const $ = (id) => document.getElementById(id);
   const me = ($("username") || {}).textContent || "";
   const state = {
-    filters: {}, total: 0, rows: [], more: null, index: -1, shown: null, seq: 0,
+    filters: {}, total: 0, rows: [], more: null, saving: new Set(), index: -1, shown: null, seq: 0,
     cache: new Map(), undo: [], view: { z: 1, cx: 0, cy: 0 }, size: [1024, 1024], overlays: true,
   };
   /* Drawers of the overlay layer, each (layer, overlay, detection, side); another may be added. */
@@ -88,19 +88,23 @@
   // it, so the next page starts that many rows earlier, and rows already listed are skipped.
   function loadMore() {
     if (!state.more) {
-      const shift = state.rows.filter((r) => r.judgedHere).length;
-      let total = null;
-      state.more = api("/detections" + query({ ...state.filters, offset: Math.max(0, state.rows.length - shift), limit: PAGE }), {
-        onResponse: (r) => { total = r.headers.get("X-Total-Count"); },
-      }).then((rows) => {
-        const listed = new Set(state.rows.map((r) => r.id));
-        const fresh = rows.filter((r) => !listed.has(r.id));
-        state.rows.push(...fresh);
-        if (state.rows.length === fresh.length) state.total = Number(total);
-        if (!fresh.length) state.total = state.rows.length; // the end: nothing more to list
-        renderQueue();
-        return fresh.length;
-      }).finally(() => { state.more = null; });
+      state.more = (async () => {
+        await Promise.allSettled([...state.saving]); // the server's queue reflects every verdict
+        let offset = Math.max(0, state.rows.length - state.rows.filter((r) => r.judgedHere).length);
+        for (;;) {
+          let total = null;
+          const rows = await api("/detections" + query({ ...state.filters, offset, limit: PAGE }), {
+            onResponse: (r) => { total = r.headers.get("X-Total-Count"); },
+          });
+          const listed = new Set(state.rows.map((r) => r.id));
+          const fresh = rows.filter((r) => !listed.has(r.id));
+          if (!state.rows.length) state.total = Number(total);
+          state.rows.push(...fresh);
+          if (!fresh.length && rows.length < PAGE) state.total = state.rows.length; // the end
+          if (fresh.length || rows.length < PAGE) { renderQueue(); return fresh.length; }
+          offset += rows.length; // only rows listed already: look further
+        }
+      })().finally(() => { state.more = null; });
     }
     return state.more;
   }
@@ -533,6 +537,8 @@
     const d = pose.d; const index = state.index;
     const comment = $("comment").value;
     const saved = api(`/detections/${d.id}/reviews`, { method: "POST", body: { verdict: value, comment } });
+    state.saving.add(saved);
+    saved.finally(() => state.saving.delete(saved)).catch(() => {});
     const entry = { id: d.id, index, value, label: `sol ${d.sol} ${d.pose_key}`, saved };
     state.undo.push(entry);
     forget(d.id);

@@ -423,7 +423,7 @@ def test_the_queue_pages_without_skipping_rows_as_verdicts_shrink_it(
 ) -> None:
     server = live_server
     ids = _all_ids(reviewer)
-    path = f"/review?dataset_id={server.dataset_id}&queue=false&mine_unreviewed=true&page_size=2"
+    path = f"/review?dataset_id={server.dataset_id}&queue=false&mine_unreviewed=true&page_size=1"
     log_in(page, server, reviewer.name, next_path=path)
     page.wait_for_selector("#viewer[data-state='ready']")
     assert page.inner_text("#queue-count") == str(len(ids))
