@@ -50,6 +50,7 @@ MODULES = [
     "app.services.summary",
     "app.services.trend",
     "app.services.queue_checks",
+    "app.services.simulate",
     "app.web.api_docs",
     "app.web.pages",
     "app.web.refit_pages",
