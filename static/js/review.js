@@ -264,6 +264,8 @@
   function fetchPose(id) {
     if (!state.cache.has(id)) {
       const loading = (async () => {
+        // A verdict on this pose still on its way: read the pose once it is stored.
+        await Promise.allSettled([...state.saving].filter((x) => x.detectionId === id));
         const [d, overlays, history] = await Promise.all([
           api(`/detections/${id}`), api(`/detections/${id}/overlays`), api(`/detections/${id}/reviews/history`)]);
         const [left, right] = await Promise.all([imageUrl(d, "left"), imageUrl(d, "right")]);
@@ -537,6 +539,7 @@
     const d = pose.d; const index = state.index;
     const comment = $("comment").value;
     const saved = api(`/detections/${d.id}/reviews`, { method: "POST", body: { verdict: value, comment } });
+    saved.detectionId = d.id;
     state.saving.add(saved);
     saved.finally(() => state.saving.delete(saved)).catch(() => {});
     const entry = { id: d.id, index, value, label: `sol ${d.sol} ${d.pose_key}`, saved };
