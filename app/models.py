@@ -48,6 +48,7 @@ __all__ = [
     "Residual",
     "Review",
     "ReviewEvent",
+    "ReviewWithdrawal",
     "Rig",
     "User",
     "utcnow",
@@ -321,6 +322,23 @@ class ReviewEvent(Base):
     verdict: Mapped[str] = mapped_column(String(16))
     comment: Mapped[str] = mapped_column(Text, default="")
     created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+
+
+class ReviewWithdrawal(Base):
+    """A first verdict its reviewer withdrew (undo): kept, since withdrawing deletes the review."""
+
+    __tablename__ = "review_withdrawal"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    review_id: Mapped[int] = mapped_column(Integer)
+    detection_id: Mapped[int] = mapped_column(
+        ForeignKey("detection.id", ondelete="CASCADE"), index=True
+    )
+    user_id: Mapped[int] = mapped_column(ForeignKey("user.id", ondelete="RESTRICT"))
+    verdict: Mapped[str] = mapped_column(String(16))
+    comment: Mapped[str] = mapped_column(Text, default="")
+    given_at: Mapped[dt.datetime]
+    withdrawn_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
 
 
 class Job(Base):

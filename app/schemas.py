@@ -176,6 +176,9 @@ class ReviewEventOut(_Orm):
     verdict: str
     comment: str
     created_at: dt.datetime
+    kind: Literal["verdict", "withdrawn"] = Field(
+        default="verdict", description="'withdrawn': the reviewer withdrew this first verdict"
+    )
 
 
 class MetricCheckOut(BaseModel):

@@ -16,7 +16,7 @@ from sqlalchemy.orm import Session
 
 from app.core.db import upsert
 from app.core.errors import AppError
-from app.models import Detection, Review, ReviewEvent, User, utcnow
+from app.models import Detection, Review, ReviewEvent, ReviewWithdrawal, User, utcnow
 
 __all__ = [
     "VERDICTS",
@@ -27,6 +27,7 @@ __all__ = [
     "reviews_of",
     "undo_review",
     "visible_reviews",
+    "withdrawals_of",
 ]
 
 Verdict = Literal["found", "not_found", "unsure"]
@@ -92,7 +93,8 @@ def undo_review(
 
     The review goes back to its verdict and comment of ``version - 1`` (a new version, so the
     history shows both the change and its undo); undoing a first verdict withdraws the review
-    (None). 409 when the review has changed since ``version``.
+    (None), kept as a :class:`~app.models.ReviewWithdrawal`. 409 when the review has changed
+    since ``version``.
     """
     review = session.scalars(
         select(Review).where(Review.detection_id == detection.id, Review.user_id == user.id)
@@ -102,6 +104,17 @@ def undo_review(
     if review.version != version:
         raise AppError("review_changed", id=detection.id, current=review.version, version=version)
     if version <= 1:
+        session.add(
+            ReviewWithdrawal(
+                review_id=review.id,
+                detection_id=detection.id,
+                user_id=user.id,
+                verdict=review.verdict,
+                comment=review.comment,
+                given_at=review.created_at,
+                withdrawn_at=utcnow(),
+            )
+        )
         session.delete(review)
         session.flush()
         return None
@@ -147,6 +160,17 @@ def review_history(*, session: Session, detection: Detection) -> list[ReviewEven
             select(ReviewEvent)
             .where(ReviewEvent.detection_id == detection.id)
             .order_by(ReviewEvent.id)
+        )
+    )
+
+
+def withdrawals_of(*, session: Session, detection: Detection) -> list[ReviewWithdrawal]:
+    """The first verdicts on a detection that their reviewers withdrew, oldest first."""
+    return list(
+        session.scalars(
+            select(ReviewWithdrawal)
+            .where(ReviewWithdrawal.detection_id == detection.id)
+            .order_by(ReviewWithdrawal.id)
         )
     )
 

@@ -511,7 +511,8 @@
     }
     list.replaceChildren(...events.map((e) => el("li", {},
       el("span", { class: "sub" }, `${KV.when(e.created_at)} · `), el("b", {}, names.get(e.user_id) || `user ${e.user_id}`),
-      ` v${e.version} `, pill(e.verdict.replace("_", " "), e.verdict), e.comment ? el("span", { class: "sub" }, " " + e.comment) : null)));
+      ` v${e.version} `, e.kind === "withdrawn" ? pill("withdrawn", "hidden") : pill(e.verdict.replace("_", " "), e.verdict),
+      e.comment && e.kind !== "withdrawn" ? el("span", { class: "sub" }, " " + e.comment) : null)));
   }
 
   // --- moving and judging ------------------------------------------------------------------

@@ -164,3 +164,10 @@ def test_undo_a_first_review_withdraws_it(client: TestClient) -> None:
     assert client.get(f"/api/v1/detections/{detection_id}/reviews").json() == []
     again = client.post(f"/api/v1/detections/{detection_id}/reviews/undo", json={"version": 1})
     assert again.status_code == 404
+    _review(client, detection_id, "found")
+    history = client.get(f"/api/v1/detections/{detection_id}/reviews/history").json()
+    assert [(h["verdict"], h["kind"]) for h in history] == [
+        ("unsure", "verdict"),
+        ("unsure", "withdrawn"),
+        ("found", "verdict"),
+    ]

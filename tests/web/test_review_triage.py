@@ -206,8 +206,9 @@ def test_undo_by_key_and_by_toast_and_a_changed_verdict_keeps_the_comment(
     (review,) = reviewer.my_reviews(ids[0])
     assert (review["verdict"], review["version"]) == ("found", 3)
     history = page.locator("#history li", has_text=reviewer.name)
-    assert history.count() == 3
-    assert [history.nth(i).locator(".pill").inner_text() for i in range(3)] == [
+    assert [history.nth(i).locator(".pill").inner_text() for i in range(history.count())] == [
+        "found",
+        "withdrawn",  # the first verdict, undone, stays in the history
         "found",
         "not found",
         "found",

@@ -12,6 +12,7 @@ from app.services.reviews import (
     review_history,
     undo_review,
     visible_reviews,
+    withdrawals_of,
 )
 
 router = APIRouter(prefix="/detections/{detection_id}/reviews", tags=["reviews"])
@@ -49,10 +50,24 @@ def read_reviews(
 def read_history(
     session: SessionDep, user: CurrentUser, detection: DetectionDep
 ) -> list[ReviewEventOut]:
-    """Every verdict given on the detection, oldest first (blind mode applies)."""
+    """Every verdict given on the detection, withdrawn ones too, oldest first (blind mode)."""
     if not visible_reviews(session=session, detection=detection, user=user):
         return []
-    return [
+    events = [
         ReviewEventOut.model_validate(e)
         for e in review_history(session=session, detection=detection)
     ]
+    for w in withdrawals_of(session=session, detection=detection):
+        given = ReviewEventOut(
+            id=w.id,
+            review_id=w.review_id,
+            detection_id=w.detection_id,
+            user_id=w.user_id,
+            version=1,
+            verdict=w.verdict,
+            comment=w.comment,
+            created_at=w.given_at,
+        )
+        withdrawn = given.model_copy(update={"created_at": w.withdrawn_at, "kind": "withdrawn"})
+        events += [given, withdrawn]
+    return sorted(events, key=lambda e: e.created_at)
