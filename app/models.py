@@ -52,6 +52,7 @@ __all__ = [
     "Review",
     "ReviewEvent",
     "ReviewPolicy",
+    "ReviewWithdrawal",
     "Rig",
     "User",
     "utcnow",
@@ -389,7 +390,7 @@ class Adjudication(Base):
 class AuditEvent(Base):
     """One entry of the append-only curation history: who did what, when.
 
-    ``action``: ``review``, ``carry_over``, ``adjudicate``, ``reopen``, ``policy``,
+    ``action``: ``review``, ``withdraw``, ``carry_over``, ``adjudicate``, ``reopen``, ``policy``,
     ``export``, ``refit``, ``role``. Dataset and detection are plain ids (no foreign keys), so the
     history outlives what it describes; rows are never updated or deleted.
     """
@@ -405,6 +406,23 @@ class AuditEvent(Base):
     dataset_id: Mapped[int | None] = mapped_column(Integer)
     detection_id: Mapped[int | None] = mapped_column(Integer, index=True)
     detail: Mapped[JSONDict] = mapped_column(default=dict)
+
+
+class ReviewWithdrawal(Base):
+    """A first verdict its reviewer withdrew (undo): kept, since withdrawing deletes the review."""
+
+    __tablename__ = "review_withdrawal"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    review_id: Mapped[int] = mapped_column(Integer)
+    detection_id: Mapped[int] = mapped_column(
+        ForeignKey("detection.id", ondelete="CASCADE"), index=True
+    )
+    user_id: Mapped[int] = mapped_column(ForeignKey("user.id", ondelete="RESTRICT"))
+    verdict: Mapped[str] = mapped_column(String(16))
+    comment: Mapped[str] = mapped_column(Text, default="")
+    given_at: Mapped[dt.datetime]
+    withdrawn_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
 
 
 class Job(Base):

@@ -19,6 +19,7 @@ __all__ = ["AUDIT_ACTIONS", "AuditLocked", "audit_history", "record_event", "see
 
 AUDIT_ACTIONS = (
     "review",
+    "withdraw",
     "carry_over",
     "adjudicate",
     "reopen",
@@ -27,7 +28,7 @@ AUDIT_ACTIONS = (
     "refit",
     "role",
 )
-_VERDICT_ACTIONS = frozenset({"review", "carry_over", "adjudicate", "reopen"})
+_VERDICT_ACTIONS = frozenset({"review", "withdraw", "carry_over", "adjudicate", "reopen"})
 
 
 class AuditLocked(RuntimeError):

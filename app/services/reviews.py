@@ -17,7 +17,8 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.core.db import upsert
-from app.models import Detection, Pose, Review, ReviewEvent, User, utcnow
+from app.core.errors import AppError
+from app.models import Detection, Pose, Review, ReviewEvent, ReviewWithdrawal, User, utcnow
 from app.services.adjudication import reopen_adjudication
 from app.services.audit import record_event, sees_all
 from app.services.consensus import recompute_consensus
@@ -28,7 +29,9 @@ __all__ = [
     "review_detection",
     "review_history",
     "reviews_of",
+    "undo_review",
     "visible_reviews",
+    "withdrawals_of",
 ]
 
 Verdict = Literal["found", "not_found", "unsure"]
@@ -102,6 +105,67 @@ def review_detection(
     return review
 
 
+def undo_review(
+    *, session: Session, detection: Detection, user: User, version: int
+) -> Review | None:
+    """Undo the change that made ``version`` of ``user``'s review of ``detection``.
+
+    The review goes back to its verdict and comment of ``version - 1`` (a new version, so the
+    history shows both the change and its undo); undoing a first verdict withdraws the review
+    (None), kept as a :class:`~app.models.ReviewWithdrawal`. 409 when the review has changed
+    since ``version``.
+    """
+    review = session.scalars(
+        select(Review).where(Review.detection_id == detection.id, Review.user_id == user.id)
+    ).one_or_none()
+    if review is None:
+        raise AppError("not_found", what="your review of detection", id=detection.id)
+    if review.version != version:
+        raise AppError("review_changed", id=detection.id, current=review.version, version=version)
+    if version <= 1:
+        session.add(
+            ReviewWithdrawal(
+                review_id=review.id,
+                detection_id=detection.id,
+                user_id=user.id,
+                verdict=review.verdict,
+                comment=review.comment,
+                given_at=review.created_at,
+                withdrawn_at=utcnow(),
+            )
+        )
+        withdrawn = review.verdict
+        session.delete(review)
+        session.flush()
+        record_event(
+            session=session,
+            user=user,
+            action="withdraw",
+            dataset_id=session.scalar(select(Pose.dataset_id).where(Pose.id == detection.pose_id)),
+            detection_id=detection.id,
+            detail={"verdict": withdrawn},
+        )
+        reopen_adjudication(session=session, detection=detection, user=user)
+        recompute_consensus(session=session, detection_ids=[detection.id])
+        return None
+    before = session.scalars(
+        select(ReviewEvent)
+        .where(ReviewEvent.review_id == review.id, ReviewEvent.version == version - 1)
+        .order_by(ReviewEvent.id.desc())
+    ).first()
+    if before is None:
+        raise AppError(
+            "not_found", what=f"version {version - 1} of the review of detection", id=detection.id
+        )
+    return review_detection(
+        session=session,
+        detection=detection,
+        user=user,
+        verdict=before.verdict,
+        comment=before.comment,
+    )
+
+
 def reviews_of(*, session: Session, detection: Detection) -> list[Review]:
     """The current reviews of a detection, oldest first."""
     return list(
@@ -128,3 +192,15 @@ def review_history(*, session: Session, detection: Detection) -> list[ReviewEven
             .order_by(ReviewEvent.id)
         )
     )
+
+
+def withdrawals_of(*, session: Session, detection: Detection) -> list[ReviewWithdrawal]:
+    """The first verdicts on a detection that their reviewers withdrew, oldest first."""
+    return list(
+        session.scalars(
+            select(ReviewWithdrawal)
+            .where(ReviewWithdrawal.detection_id == detection.id)
+            .order_by(ReviewWithdrawal.id)
+        )
+    )
+
