@@ -12,14 +12,19 @@ from collections.abc import AsyncIterator
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from contextlib import asynccontextmanager
 
-from fastapi import FastAPI
+from fastapi import FastAPI, Request
+from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
+from sqlalchemy.exc import TimeoutError as PoolTimeoutError
 from starlette.middleware.sessions import SessionMiddleware
+from starlette.types import ASGIApp
 
 from app.api.main import api_router
-from app.core.config import Settings, get_settings
+from app.core.config import Settings, get_settings, resolve_secret_key
 from app.core.db import make_engine, make_session_factory, upgrade_database
 from app.core.errors import AppError, app_error_handler
+from app.core.middleware import ConcurrencyLimitMiddleware, SecurityHeadersMiddleware
+from app.core.throttle import LoginThrottle
 from app.jobs.base import JobContext
 from app.jobs.kinds import JOB_KINDS
 from app.jobs.runner import JobRunner
@@ -29,6 +34,27 @@ from app.web.refit_pages import router as refit_pages_router
 from kvres_core import __version__
 
 __all__ = ["app", "create_app", "make_executor"]
+
+_POOL_RETRY_S = 2
+
+
+class _KeyedSessionMiddleware(SessionMiddleware):
+    """The signed session cookie; the key is resolved when the app first starts, not at import."""
+
+    def __init__(self, app: ASGIApp, *, settings: Settings) -> None:
+        super().__init__(
+            app,
+            secret_key=resolve_secret_key(settings),
+            session_cookie="kvres_session",
+            max_age=settings.session_max_age_s,
+            same_site="lax",
+            https_only=settings.cookie_secure is True,
+        )
+
+
+async def _pool_timeout_handler(request: Request, exc: Exception) -> JSONResponse:
+    """No database connection came free in time: 503, try again shortly."""
+    return await app_error_handler(request, AppError("server_busy", retry_after_s=_POOL_RETRY_S))
 
 
 def make_executor(settings: Settings) -> Executor:
@@ -51,7 +77,7 @@ def create_app(settings: Settings | None = None, *, executor: Executor | None = 
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         url = settings.resolved_database_url
         upgrade_database(url)
-        engine = make_engine(url)
+        engine = make_engine(url, pool_size=settings.database_pool_size)
         sessions = make_session_factory(engine)
         pool = executor or make_executor(settings)
         runner = JobRunner(
@@ -81,15 +107,18 @@ def create_app(settings: Settings | None = None, *, executor: Executor | None = 
         summary="Kinematic-vision residuals: review, score and curate fiducial detections.",
         lifespan=lifespan,
     )
+    app.state.account_throttle = LoginThrottle(free_failures=5)
+    app.state.address_throttle = LoginThrottle(free_failures=20)
+    # The last added runs first: headers on every answer, then the limit, then the session.
+    app.add_middleware(_KeyedSessionMiddleware, settings=settings)
     app.add_middleware(
-        SessionMiddleware,
-        secret_key=settings.secret_key,
-        session_cookie="kvres_session",
-        max_age=settings.session_max_age_s,
-        same_site="lax",
-        https_only=settings.secure_cookies,
+        ConcurrencyLimitMiddleware,
+        limit=settings.max_concurrent_requests,
+        queue_timeout_s=settings.request_queue_timeout_s,
     )
+    app.add_middleware(SecurityHeadersMiddleware, cookie_secure=settings.cookie_secure)
     app.add_exception_handler(AppError, app_error_handler)
+    app.add_exception_handler(PoolTimeoutError, _pool_timeout_handler)
     app.include_router(api_router, prefix="/api/v1")
     app.include_router(pages_router)
     app.include_router(refit_pages_router)

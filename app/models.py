@@ -6,7 +6,9 @@
          ├─ CameraModelSet ── CameraModel (full/half × left/right, model text + provenance)
          └─ Dataset ── Pose ── Detection ─┬─ Residual (one)
                  └── DatasetModelSet       └─ Review ── ReviewEvent (every change kept)
-    User        Job ── JobLog
+    User ── UserSession (one per login; deleting it ends the login)
+    Job ─┬─ JobLog
+         └─ JobFailure (one per failed item, with its reason)
 
 Per-pose writes are idempotent through unique constraints (a pose key per dataset; one
 detection per pose, model set and fiducial; one current review per reviewer and detection),
@@ -43,6 +45,7 @@ __all__ = [
     "DatasetModelSet",
     "Detection",
     "Job",
+    "JobFailure",
     "JobLog",
     "Pose",
     "Residual",
@@ -50,6 +53,7 @@ __all__ = [
     "ReviewEvent",
     "Rig",
     "User",
+    "UserSession",
     "utcnow",
 ]
 
@@ -91,6 +95,24 @@ class User(Base):
     role: Mapped[str] = mapped_column(String(16), default="reviewer")
     is_active: Mapped[bool] = mapped_column(Boolean, default=True)
     created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+    #: Jobs this user may have queued or running at once (None: the server's default).
+    max_active_jobs: Mapped[int | None] = mapped_column(Integer)
+
+
+class UserSession(Base):
+    """One login: the cookie carries a random token whose SHA-256 is ``token_hash``.
+
+    Logging out, changing the password or an admin's "log out everywhere" deletes rows, and
+    the cookie that named them no longer logs anyone in.
+    """
+
+    __tablename__ = "user_session"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    token_hash: Mapped[str] = mapped_column(String(64), unique=True)
+    user_id: Mapped[int] = mapped_column(ForeignKey("user.id", ondelete="CASCADE"), index=True)
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+    last_seen_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
 
 
 class Rig(Base):
@@ -342,6 +364,7 @@ class Job(Base):
     result: Mapped[JSONDict | None] = mapped_column(JSON)
     error: Mapped[str | None] = mapped_column(Text)
     attempts: Mapped[int] = mapped_column(Integer, default=0)
+    failure_count: Mapped[int] = mapped_column(Integer, default=0)
     cancel_requested: Mapped[bool] = mapped_column(Boolean, default=False)
     created_by_id: Mapped[int | None] = mapped_column(ForeignKey("user.id", ondelete="SET NULL"))
     created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
@@ -360,3 +383,16 @@ class JobLog(Base):
     at: Mapped[dt.datetime] = mapped_column(default=utcnow)
     level: Mapped[str] = mapped_column(String(8), default="info")
     message: Mapped[str] = mapped_column(Text)
+
+
+class JobFailure(Base):
+    """One item of a job that failed (a pose, a file), with the reason; one row per item."""
+
+    __tablename__ = "job_failure"
+    __table_args__ = (UniqueConstraint("job_id", "item"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    job_id: Mapped[int] = mapped_column(ForeignKey("job.id", ondelete="CASCADE"))
+    item: Mapped[str] = mapped_column(String(200))
+    reason: Mapped[str] = mapped_column(Text)
+    created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)

@@ -3,9 +3,23 @@
 from __future__ import annotations
 
 import datetime as dt
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+
+#: The largest id or count the database stores (a signed 64-bit integer).
+MAX_INT = 2**63 - 1
+#: Letters, digits and ``. _ @ -``, starting with a letter or digit, 1-64 characters.
+USERNAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._@-]{0,63}$"
+
+
+def _as_utc(value: dt.datetime) -> dt.datetime:
+    # SQLite gives back naive datetimes; every stored time is UTC.
+    return value if value.tzinfo is not None else value.replace(tzinfo=dt.UTC)
+
+
+#: A timestamp, always sent with its time zone (UTC).
+UtcDatetime = Annotated[dt.datetime, AfterValidator(_as_utc)]
 
 __all__ = [
     "CameraModelOut",
@@ -16,11 +30,13 @@ __all__ = [
     "ExportIn",
     "HealthOut",
     "IngestIn",
+    "JobFailureOut",
     "JobLogOut",
     "JobOut",
     "LoginIn",
     "ModelSetDetailOut",
     "ModelSetOut",
+    "PasswordIn",
     "PoseOut",
     "ResidualOut",
     "ReviewEventOut",
@@ -30,6 +46,7 @@ __all__ = [
     "SessionOut",
     "UserIn",
     "UserOut",
+    "UserPatch",
 ]
 
 
@@ -45,20 +62,32 @@ class HealthOut(BaseModel):
 
 
 class LoginIn(BaseModel):
-    username: str
-    password: str
+    username: str = Field(max_length=256)
+    password: str = Field(max_length=1024)
 
 
 class UserIn(BaseModel):
-    username: str = Field(min_length=1, max_length=64)
-    password: str = Field(min_length=8)
+    username: str = Field(pattern=USERNAME_PATTERN, description="letters, digits, '._@-'")
+    password: str = Field(min_length=8, max_length=1024)
     role: Literal["reviewer", "admin"] = "reviewer"
+
+
+class PasswordIn(BaseModel):
+    current_password: str = Field(max_length=1024)
+    new_password: str = Field(min_length=8, max_length=1024)
+
+
+class UserPatch(BaseModel):
+    max_active_jobs: int | None = Field(
+        ge=0, le=10_000, description="jobs queued or running at once (null: server default)"
+    )
 
 
 class UserOut(_Orm):
     id: int
     username: str
     role: str
+    max_active_jobs: int | None = None
 
 
 class SessionOut(BaseModel):
@@ -89,7 +118,7 @@ class ModelSetOut(_Orm):
     name: str
     version: int
     provenance: str
-    created_at: dt.datetime
+    created_at: UtcDatetime
 
 
 class ModelSetDetailOut(ModelSetOut):
@@ -108,7 +137,7 @@ class DatasetOut(_Orm):
     image_width: int
     image_height: int
     fiducials: list[dict[str, Any]]
-    created_at: dt.datetime
+    created_at: UtcDatetime
 
 
 class DatasetDetailOut(DatasetOut):
@@ -159,8 +188,8 @@ class ReviewOut(_Orm):
     verdict: str
     comment: str
     version: int
-    created_at: dt.datetime
-    updated_at: dt.datetime
+    created_at: UtcDatetime
+    updated_at: UtcDatetime
 
 
 class ReviewEventOut(_Orm):
@@ -171,7 +200,7 @@ class ReviewEventOut(_Orm):
     version: int
     verdict: str
     comment: str
-    created_at: dt.datetime
+    created_at: UtcDatetime
 
 
 class DetectionOut(_Orm):
@@ -233,15 +262,22 @@ class JobOut(_Orm):
     result: dict[str, Any] | None
     error: str | None
     attempts: int
+    failure_count: int = Field(description="items that failed (a job may succeed with some)")
     cancel_requested: bool
     created_by_id: int | None
-    created_at: dt.datetime
-    started_at: dt.datetime | None
-    finished_at: dt.datetime | None
+    created_at: UtcDatetime
+    started_at: UtcDatetime | None
+    finished_at: UtcDatetime | None
 
 
 class JobLogOut(_Orm):
     id: int
-    at: dt.datetime
+    at: UtcDatetime
     level: str
     message: str
+
+
+class JobFailureOut(_Orm):
+    item: str
+    reason: str
+    created_at: UtcDatetime

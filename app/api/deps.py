@@ -9,10 +9,11 @@ state-changing request of the API router.
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Callable, Iterator
-from typing import Annotated, Any, Generic, TypeVar
+from typing import Annotated, Generic, TypeVar
 
-from fastapi import Depends, Request
+from fastapi import Depends, Path, Query, Request
 from sqlalchemy.orm import Session
 
 from app.core.config import Settings
@@ -20,13 +21,19 @@ from app.core.errors import AppError
 from app.core.security import CSRF_FORM_FIELD, CSRF_HEADER, tokens_match
 from app.jobs.runner import JobRunner
 from app.models import Base, CameraModelSet, Dataset, Detection, Job, Pose, User
+from app.schemas import MAX_INT
+from app.services.sessions import session_user
 
 __all__ = [
+    "LOGIN_TOKEN_KEY",
     "AdminUser",
+    "CountQuery",
     "CurrentUser",
     "DatasetDep",
     "DetectionDep",
     "EditableJob",
+    "IdPath",
+    "IdQuery",
     "JobDep",
     "Loader",
     "ModelSetDep",
@@ -34,10 +41,17 @@ __all__ = [
     "RunnerDep",
     "SessionDep",
     "SettingsDep",
+    "optional_user",
     "verify_csrf",
 ]
 
 Row = TypeVar("Row", bound=Base)
+
+#: An id in a path or a query: 1 to 2**63 - 1 (the database's integer), else 422.
+IdPath = Annotated[int, Path(ge=1, le=MAX_INT)]
+IdQuery = Annotated[int, Query(ge=1, le=MAX_INT)]
+#: A count or offset in a query: 0 to 2**63 - 1.
+CountQuery = Annotated[int, Query(ge=0, le=MAX_INT)]
 
 _SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 
@@ -69,10 +83,24 @@ SettingsDep = Annotated[Settings, Depends(get_settings_dep)]
 RunnerDep = Annotated[JobRunner, Depends(get_runner)]
 
 
+#: The key of the login token in the signed session cookie.
+LOGIN_TOKEN_KEY = "login"
+
+
+def optional_user(request: Request, session: Session) -> User | None:
+    """The user whose login the request's cookie names, or None."""
+    settings: Settings = request.app.state.settings
+    return session_user(
+        session=session,
+        token=request.session.get(LOGIN_TOKEN_KEY),
+        idle_s=settings.session_idle_s,
+        max_age_s=settings.session_max_age_s,
+    )
+
+
 def get_current_user(request: Request, session: SessionDep) -> User:
-    user_id = request.session.get("user_id")
-    user = None if user_id is None else session.get(User, user_id)
-    if user is None or not user.is_active:
+    user = optional_user(request, session)
+    if user is None:
         raise AppError("not_authenticated")
     return user
 
@@ -107,8 +135,9 @@ async def verify_csrf(request: Request) -> None:
 class Loader(Generic[Row]):
     """Load ``model`` by the path parameter ``{what}_id`` or 404; optionally may-edit or 403.
 
-    ``may_edit(user, row)`` is asked only when given; a False answer is a 403 naming the
-    action.
+    The path parameter is declared in the dependency's signature (an integer from 1 to
+    2**63 - 1, else 422), so the OpenAPI schema lists it. ``may_edit(user, row)`` is asked
+    only when given; a False answer is a 403 naming the action.
     """
 
     def __init__(
@@ -121,15 +150,24 @@ class Loader(Generic[Row]):
         self.model = model
         self.what = what
         self.may_edit = may_edit
+        self.param = f"{what.replace(' ', '_')}_id"
+        P = inspect.Parameter
+        self.__signature__ = inspect.Signature(
+            [
+                P("request", P.POSITIONAL_OR_KEYWORD, annotation=Request),
+                P("session", P.POSITIONAL_OR_KEYWORD, annotation=SessionDep),
+                P("user", P.POSITIONAL_OR_KEYWORD, annotation=CurrentUser),
+                P(self.param, P.KEYWORD_ONLY, annotation=IdPath),
+            ]
+        )
 
-    def __call__(self, request: Request, session: SessionDep, user: CurrentUser) -> Row:
-        raw = request.path_params.get(f"{self.what.replace(' ', '_')}_id", "")
-        row_id: Any = int(raw) if str(raw).isdigit() else None
-        row = None if row_id is None else session.get(self.model, row_id)
+    def __call__(self, request: Request, session: Session, user: User, **ids: int) -> Row:
+        row_id = ids[self.param]
+        row = session.get(self.model, row_id)
         if row is None:
-            raise AppError("not_found", what=self.what, id=raw)
+            raise AppError("not_found", what=self.what, id=row_id)
         if self.may_edit is not None and not self.may_edit(user, row):
-            raise AppError("forbidden_edit", what=self.what, id=raw)
+            raise AppError("forbidden_edit", what=self.what, id=row_id)
         return row
 
 

@@ -50,6 +50,20 @@ ERRORS: dict[str, ErrorSpec] = {
         "for the {size} parameters per camera of subset {subset!r}",
     ),
     "refit_bad_option": ErrorSpec(422, "{reason}"),
+    "bad_input": ErrorSpec(422, "{reason}"),
+    "login_throttled": ErrorSpec(
+        429, "too many failed logins for this {what}; try again in {retry_after_s} s"
+    ),
+    "bad_password": ErrorSpec(403, "the current password is wrong"),
+    "server_busy": ErrorSpec(503, "the server is busy; try again in {retry_after_s} s"),
+    "job_quota": ErrorSpec(
+        429,
+        "{username!r} already has {active} jobs queued or running, the limit is {limit}; "
+        "wait for one to finish",
+    ),
+    "image_too_large": ErrorSpec(
+        422, "the {side} image of pose {id} has {pixels} pixels, over the limit of {limit}"
+    ),
 }
 
 
@@ -61,6 +75,7 @@ class AppError(Exception):
         self.code = code
         self.status = spec.status
         self.detail = spec.message.format(**args)
+        self.retry_after_s: int | None = args.get("retry_after_s")
         super().__init__(self.detail)
 
 
@@ -68,7 +83,9 @@ async def app_error_handler(request: Request, exc: Exception) -> JSONResponse:
     """Render an :class:`AppError` as ``{"detail", "code"}`` with its status."""
     if not isinstance(exc, AppError):  # pragma: no cover - registered for AppError only
         raise exc
-    headers = {"WWW-Authenticate": "Session"} if exc.status == 401 else None
+    headers = {"WWW-Authenticate": "Session"} if exc.status == 401 else {}
+    if exc.retry_after_s is not None:
+        headers["Retry-After"] = str(exc.retry_after_s)
     return JSONResponse(
         {"detail": exc.detail, "code": exc.code}, status_code=exc.status, headers=headers
     )

@@ -1,17 +1,46 @@
-"""User accounts: create, authenticate."""
+"""User accounts: create, authenticate (throttled), change a password, set a job quota."""
 
 from __future__ import annotations
+
+import math
+import re
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.core.errors import AppError
-from app.core.security import hash_password, verify_password
+from app.core.security import HashBusyError, hash_password, verify_password
+from app.core.throttle import LoginThrottle
 from app.models import User
+from app.schemas import USERNAME_PATTERN
+from app.services.sessions import end_user_sessions
 
-__all__ = ["ROLES", "authenticate", "create_user", "get_user_by_name"]
+__all__ = [
+    "ROLES",
+    "USERNAME_PATTERN",
+    "authenticate",
+    "change_password",
+    "check_username",
+    "create_user",
+    "get_user_by_name",
+    "list_users",
+    "login",
+    "set_job_quota",
+]
 
 ROLES = ("reviewer", "admin")
+
+_USERNAME = re.compile(USERNAME_PATTERN)
+_BUSY_RETRY_S = 5
+
+
+def check_username(username: str) -> None:
+    """Raise ValueError unless ``username`` matches :data:`USERNAME_PATTERN`."""
+    if not _USERNAME.fullmatch(username):
+        raise ValueError(
+            "username must be 1-64 letters, digits or '._@-', starting with a letter or digit, "
+            f"got {username!r}"
+        )
 
 
 def get_user_by_name(*, session: Session, username: str) -> User | None:
@@ -19,13 +48,18 @@ def get_user_by_name(*, session: Session, username: str) -> User | None:
     return session.scalar(select(User).where(User.username == username))
 
 
+def list_users(*, session: Session) -> list[User]:
+    """Every account, by name."""
+    return list(session.scalars(select(User).order_by(User.username)))
+
+
 def create_user(*, session: Session, username: str, password: str, role: str) -> User:
     """Add an account; raises ``AppError("user_exists")`` when the name is taken.
 
-    Raises ValueError for an empty name, a password under 8 characters or an unknown role.
+    Raises ValueError for a name not of :data:`USERNAME_PATTERN`, a password under 8
+    characters or an unknown role.
     """
-    if not username or len(username) > 64 or not username.isprintable():
-        raise ValueError(f"username must be 1-64 printable characters, got {username!r}")
+    check_username(username)
     if len(password) < 8:
         raise ValueError("password must have at least 8 characters")
     if role not in ROLES:
@@ -46,6 +80,62 @@ def authenticate(*, session: Session, username: str, password: str) -> User | No
         verify_password(_DUMMY_HASH, password)
         return None
     return user if verify_password(user.password_hash, password) else None
+
+
+def login(
+    *,
+    session: Session,
+    username: str,
+    password: str,
+    address: str,
+    accounts: LoginThrottle,
+    addresses: LoginThrottle,
+) -> User:
+    """The user, or ``AppError``: 429 while the account or the address is locked, 401 wrong.
+
+    A locked account or address is refused before any password is hashed.
+    """
+    account, place = [f"account:{username.casefold()}"], [f"address:{address}"]
+    for what, throttle, keys in (("account", accounts, account), ("address", addresses, place)):
+        wait_s = throttle.retry_after(keys)
+        if wait_s > 0:
+            raise AppError("login_throttled", what=what, retry_after_s=math.ceil(wait_s))
+    try:
+        user = authenticate(session=session, username=username, password=password)
+    except HashBusyError as exc:
+        raise AppError("server_busy", retry_after_s=_BUSY_RETRY_S) from exc
+    if user is None:
+        accounts.failed(account)
+        addresses.failed(place)
+        raise AppError("bad_credentials")
+    accounts.succeeded(account)
+    return user
+
+
+def change_password(*, session: Session, user: User, current: str, new: str) -> int:
+    """Set ``user``'s password and end all their logins; how many were ended.
+
+    Raises ``AppError("bad_password")`` when ``current`` is wrong, ValueError when ``new``
+    has under 8 characters.
+    """
+    if len(new) < 8:
+        raise ValueError("password must have at least 8 characters")
+    try:
+        if not verify_password(user.password_hash, current):
+            raise AppError("bad_password")
+        user.password_hash = hash_password(new)
+    except HashBusyError as exc:
+        raise AppError("server_busy", retry_after_s=_BUSY_RETRY_S) from exc
+    return end_user_sessions(session=session, user=user)
+
+
+def set_job_quota(*, session: Session, user: User, max_active_jobs: int | None) -> User:
+    """Jobs ``user`` may have queued or running at once (None: the server's default)."""
+    if max_active_jobs is not None and max_active_jobs < 0:
+        raise ValueError(f"max_active_jobs must be >= 0 or None, got {max_active_jobs!r}")
+    user.max_active_jobs = max_active_jobs
+    session.flush()
+    return user
 
 
 _DUMMY_HASH = hash_password("not-a-real-password")

@@ -9,20 +9,19 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
-from urllib.parse import quote
+from urllib.parse import quote, urlsplit
 
 from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from fastapi.templating import Jinja2Templates
 from sqlalchemy.orm import Session
 
-from app.api.deps import SessionDep
+from app.api.deps import SessionDep, optional_user
 from app.core.security import session_csrf_token
-from app.models import User
 from app.services.catalog import list_datasets, list_model_sets, list_rigs
 from kvres_core import __version__
 
-__all__ = ["STATIC_DIR", "TEMPLATES_DIR", "add_pages", "router", "templates"]
+__all__ = ["STATIC_DIR", "TEMPLATES_DIR", "add_pages", "router", "safe_next", "templates"]
 
 _ROOT = Path(__file__).resolve().parents[2]
 TEMPLATES_DIR = _ROOT / "templates"
@@ -43,14 +42,29 @@ _NAV = (
 )
 
 
-def _user(request: Request, session: SessionDep) -> User | None:
-    user_id = request.session.get("user_id")
-    user = None if user_id is None else session.get(User, user_id)
-    return user if user is not None and user.is_active else None
+def safe_next(target: str) -> str:
+    """``target`` when it is a path on this site, else ``/``.
+
+    Refused: anything not starting with a single ``/``, a backslash anywhere (browsers read
+    a backslash as a slash, so ``/`` + backslash + host is another site), control or space
+    characters.
+
+    >>> safe_next("/review?dataset=2"), safe_next("//evil.example")
+    ('/review?dataset=2', '/')
+    """
+    if (
+        not target.startswith("/")
+        or target.startswith("//")
+        or "\\" in target
+        or any(ch.isspace() or not ch.isprintable() for ch in target)
+        or urlsplit(target).netloc
+    ):
+        return "/"
+    return target
 
 
 def _page(request: Request, session: SessionDep, name: str, page: str, **context: Any) -> Response:
-    user = _user(request, session)
+    user = optional_user(request, session)
     if user is None:
         target = request.url.path + (f"?{request.url.query}" if request.url.query else "")
         return RedirectResponse(f"/login?next={quote(target)}", status_code=303)
@@ -78,13 +92,12 @@ def _page(request: Request, session: SessionDep, name: str, page: str, **context
 
 @router.get("/login", response_class=HTMLResponse)
 def login_page(request: Request, next: str = "/") -> Response:
-    safe_next = next if next.startswith("/") and not next.startswith("//") else "/"
     return templates.TemplateResponse(
         request,
         "login.html",
         {
             "csrf_token": session_csrf_token(request.session),
-            "next": safe_next,
+            "next": safe_next(next),
             "version": __version__,
             "nav": (),
         },

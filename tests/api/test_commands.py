@@ -63,16 +63,11 @@ def test_user_add_short_password_is_refused(
     assert "password must have at least 8 characters" in capsys.readouterr().err
 
 
-def test_settings_refuse_default_secret_outside_development(
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
+def test_settings_refuse_a_short_secret_key_in_every_mode() -> None:
     from pydantic import ValidationError
 
     from app.core.config import Settings
 
-    monkeypatch.delenv("KVRES_SECRET_KEY", raising=False)
-    with pytest.raises(ValidationError, match="KVRES_SECRET_KEY is the development default"):
-        Settings(environment="production")
-    with pytest.raises(ValidationError, match="KVRES_SECRET_KEY has 5 characters"):
-        Settings(environment="production", secret_key="short")
-    assert Settings(environment="development").secret_key
+    for environment in ("development", "production", "test"):
+        with pytest.raises(ValidationError, match="KVRES_SECRET_KEY has 5 characters"):
+            Settings(environment=environment, secret_key="short")
