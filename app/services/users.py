@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 
@@ -77,7 +78,7 @@ def authenticate(*, session: Session, username: str, password: str) -> User | No
     user = get_user_by_name(session=session, username=username)
     if user is None or not user.is_active:
         # Same cost as a real check, so that timing does not tell which names exist.
-        verify_password(_DUMMY_HASH, password)
+        verify_password(_dummy_hash(), password)
         return None
     return user if verify_password(user.password_hash, password) else None
 
@@ -138,4 +139,7 @@ def set_job_quota(*, session: Session, user: User, max_active_jobs: int | None) 
     return user
 
 
-_DUMMY_HASH = hash_password("not-a-real-password")
+@functools.cache
+def _dummy_hash() -> str:
+    # Made on first use, with the hasher's parameters of that time.
+    return hash_password("not-a-real-password")
