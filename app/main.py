@@ -87,6 +87,7 @@ def create_app(settings: Settings | None = None, *, executor: Executor | None = 
             context=JobContext(data_dir=settings.data_dir.resolve(), pipeline=settings.pipeline),
             poll_interval_s=settings.job_poll_interval_s,
             max_in_flight=2 * settings.workers,
+            replace_executor=None if executor is not None else lambda: make_executor(settings),
         )
         app.state.settings = settings
         app.state.sessions = sessions
@@ -98,7 +99,7 @@ def create_app(settings: Settings | None = None, *, executor: Executor | None = 
         finally:
             runner.stop()
             if executor is None:
-                pool.shutdown(wait=True, cancel_futures=True)
+                runner.executor.shutdown(wait=True, cancel_futures=True)
             engine.dispose()
 
     app = FastAPI(

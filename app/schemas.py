@@ -55,10 +55,14 @@ class _Orm(BaseModel):
 
 
 class HealthOut(BaseModel):
-    status: Literal["ok"]
+    """``degraded`` when the job runner is stopped or its pool of workers is broken."""
+
+    status: Literal["ok", "degraded"]
     database: Literal["ok"]
     version: str
     job_runner: bool
+    job_pool_ok: bool
+    job_pool_restarts: int
 
 
 class LoginIn(BaseModel):
@@ -245,11 +249,11 @@ class IngestIn(BaseModel):
 
 
 class DetectIn(BaseModel):
-    model_set_id: int
+    model_set_id: int = Field(ge=1, le=MAX_INT)
 
 
 class ExportIn(BaseModel):
-    model_set_id: int
+    model_set_id: int = Field(ge=1, le=MAX_INT)
 
 
 class JobOut(_Orm):

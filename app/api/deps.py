@@ -14,6 +14,7 @@ from collections.abc import Callable, Iterator
 from typing import Annotated, Generic, TypeVar
 
 from fastapi import Depends, Path, Query, Request
+from pydantic import Field
 from sqlalchemy.orm import Session
 
 from app.core.config import Settings
@@ -22,6 +23,7 @@ from app.core.security import CSRF_FORM_FIELD, CSRF_HEADER, tokens_match
 from app.jobs.runner import JobRunner
 from app.models import Base, CameraModelSet, Dataset, Detection, Job, Pose, User
 from app.schemas import MAX_INT
+from app.services.jobs import check_job_quota
 from app.services.sessions import session_user
 
 __all__ = [
@@ -32,11 +34,15 @@ __all__ = [
     "DatasetDep",
     "DetectionDep",
     "EditableJob",
+    "IdListQuery",
     "IdPath",
     "IdQuery",
     "JobDep",
+    "JobUser",
     "Loader",
     "ModelSetDep",
+    "OptionalIdQuery",
+    "OptionalSolQuery",
     "PoseDep",
     "RunnerDep",
     "SessionDep",
@@ -50,8 +56,13 @@ Row = TypeVar("Row", bound=Base)
 #: An id in a path or a query: 1 to 2**63 - 1 (the database's integer), else 422.
 IdPath = Annotated[int, Path(ge=1, le=MAX_INT)]
 IdQuery = Annotated[int, Query(ge=1, le=MAX_INT)]
+OptionalIdQuery = Annotated[int | None, Query(ge=1, le=MAX_INT)]
+#: A list of ids in a query (the parameter repeated).
+IdListQuery = Annotated[list[Annotated[int, Field(ge=1, le=MAX_INT)]], Query(min_length=1)]
 #: A count or offset in a query: 0 to 2**63 - 1.
 CountQuery = Annotated[int, Query(ge=0, le=MAX_INT)]
+#: A sol bound in a query.
+OptionalSolQuery = Annotated[int | None, Query(ge=-1_000_000, le=1_000_000)]
 
 _SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 
@@ -115,6 +126,15 @@ def get_admin_user(request: Request, user: CurrentUser) -> User:
 
 
 AdminUser = Annotated[User, Depends(get_admin_user)]
+
+
+def get_job_user(session: SessionDep, settings: SettingsDep, user: CurrentUser) -> User:
+    check_job_quota(session=session, user=user, default_limit=settings.max_active_jobs)
+    return user
+
+
+#: The logged-in user, who may start one more job (429 at their quota).
+JobUser = Annotated[User, Depends(get_job_user)]
 
 
 async def verify_csrf(request: Request) -> None:

@@ -35,7 +35,9 @@ ERRORS: dict[str, ErrorSpec] = {
         409, "job {id} is {status}, only queued or running jobs can be cancelled"
     ),
     "job_not_retryable": ErrorSpec(
-        409, "job {id} is {status}, only failed or cancelled jobs can be retried"
+        409,
+        "job {id} is {status}, only failed or cancelled jobs (or ones with failed items) can be "
+        "retried",
     ),
     "image_unreadable": ErrorSpec(422, "the {side} image of pose {id} cannot be read: {reason}"),
     "bad_metric_range": ErrorSpec(422, "{reason}"),

@@ -57,6 +57,8 @@ class JobKind:
         idempotent (unique constraints and upserts).
     finish : callable (session, job, context) -> dict
         The job's result JSON, once every item is done.
+    describe : callable (item) -> str
+        A short name of one item for the list of failures (``pose 0042``).
     """
 
     name: str
@@ -64,3 +66,4 @@ class JobKind:
     work: Callable[[Any], Any]
     store: Callable[[Session, Job, Any, Any, JobContext], StoreOutcome]
     finish: Callable[[Session, Job, JobContext], dict[str, Any]]
+    describe: Callable[[Any], str] = lambda item: str(item)[:200]

@@ -5,13 +5,41 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from sqlalchemy import select
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from app.core.errors import AppError
-from app.models import Job, JobLog, User, utcnow
+from app.models import Job, JobFailure, JobLog, User, utcnow
 
-__all__ = ["cancel_job", "create_job", "job_log", "list_jobs", "retry_job"]
+__all__ = [
+    "ACTIVE_STATUSES",
+    "cancel_job",
+    "check_job_quota",
+    "create_job",
+    "job_failures",
+    "job_log",
+    "list_jobs",
+    "retry_job",
+]
+
+ACTIVE_STATUSES = ("queued", "running")
+
+
+def check_job_quota(*, session: Session, user: User, default_limit: int) -> None:
+    """Refuse (429) a new job when ``user`` has their limit of jobs queued or running.
+
+    The limit is the user's own ``max_active_jobs`` or ``default_limit``; admins have none.
+    """
+    if user.role == "admin":
+        return
+    limit = default_limit if user.max_active_jobs is None else user.max_active_jobs
+    active = session.scalar(
+        select(func.count(Job.id)).where(
+            Job.created_by_id == user.id, Job.status.in_(ACTIVE_STATUSES)
+        )
+    )
+    if (active or 0) >= limit:
+        raise AppError("job_quota", username=user.username, active=active, limit=limit)
 
 
 def create_job(
@@ -60,8 +88,11 @@ def cancel_job(*, session: Session, job: Job) -> Job:
 
 
 def retry_job(*, session: Session, job: Job) -> Job:
-    """Queue a failed or cancelled job again; its plan skips the items already stored."""
-    if job.status not in ("failed", "cancelled"):
+    """Queue a failed or cancelled job (or one that succeeded with failed items) again; its
+    plan skips the items already stored."""
+    if job.status not in ("failed", "cancelled") and not (
+        job.status == "succeeded" and job.failure_count > 0
+    ):
         raise AppError("job_not_retryable", id=job.id, status=job.status)
     job.status = "queued"
     job.cancel_requested = False
@@ -81,3 +112,9 @@ def job_log(*, session: Session, job: Job, after_id: int = 0, limit: int = 1000)
         .limit(limit)
     )
     return list(session.scalars(query))
+
+
+def job_failures(*, session: Session, job: Job, limit: int = 1000) -> list[JobFailure]:
+    """The items of ``job`` that failed, with their reasons, in the order they failed."""
+    query = select(JobFailure).where(JobFailure.job_id == job.id).order_by(JobFailure.id)
+    return list(session.scalars(query.limit(limit)))

@@ -147,7 +147,8 @@ def store_detect(
     pose_id = item["pose_id"]
     model_set_id = job.params["model_set_id"]
     if outcome.get("error"):
-        return StoreOutcome(log=[f"pose {item['request']['pose_key']}: {outcome['error']}"])
+        reason = f"pose {item['request']['pose_key']}: {outcome['error']}"
+        return StoreOutcome(log=[reason], failed=True)
     score_dir = context.data_dir / "score_maps" / f"dataset_{job.params['dataset_id']}"
     rows = []
     for d in outcome["detections"]:

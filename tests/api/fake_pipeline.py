@@ -48,3 +48,10 @@ def broken(request: dict[str, Any]) -> dict[str, Any]:
     if request["pose_id"] % 2 == 0:
         raise RuntimeError(f"pose {request['pose_key']} broke the pipeline")
     return process_pose(request)
+
+
+def bad_data(request: dict[str, Any]) -> dict[str, Any]:
+    """Every second pose has data the pipeline refuses (as safe_process_pose reports it)."""
+    if request["pose_id"] % 2 == 0:
+        return {"error": f"image of pose {request['pose_key']} is unreadable", "detections": []}
+    return process_pose(request)

@@ -117,22 +117,26 @@ def test_retry_succeeded_job_conflicts(admin: TestClient, tmp_path: Path) -> Non
     response = admin.post(f"/api/v1/jobs/{job['id']}/retry")
     assert response.status_code == 409
     assert response.json()["detail"] == (
-        f"job {job['id']} is succeeded, only failed or cancelled jobs can be retried"
+        f"job {job['id']} is succeeded, only failed or cancelled jobs (or ones with failed "
+        "items) can be retried"
     )
 
 
-def test_failing_items_fail_the_job_and_keep_the_others(tmp_path: Path) -> None:
+def test_failing_items_are_counted_listed_and_keep_the_others(tmp_path: Path) -> None:
     settings = make_settings(tmp_path, pipeline="tests.api.fake_pipeline:broken")
     with TestClient(create_app(settings)) as client:
         make_user(client, "ada", role="admin")
         login(client, "ada")
         dataset = _dataset(client, tmp_path, poses=4)
         job = wait_for_job(client, _detect(client, dataset)["id"])
-        assert job["status"] == "failed"
+        assert (job["status"], job["failure_count"]) == ("succeeded", 2)
         assert job["error"].startswith("2 of 4 items failed; first: RuntimeError: pose p")
         assert _detection_rows(client) == (2, 2, 2)
         log = client.get(f"/api/v1/jobs/{job['id']}/log").json()
-        assert sum(line["level"] == "error" for line in log) == 3  # 2 items + the verdict
+        assert sum(line["level"] == "error" for line in log) == 2
+        failures = client.get(f"/api/v1/jobs/{job['id']}/failures").json()
+        assert [f["reason"].split(":")[0] for f in failures] == ["RuntimeError"] * 2
+        assert all(f["item"].startswith("pose p") for f in failures)
 
 
 def test_cancel_someone_elses_job_is_forbidden(admin: TestClient, tmp_path: Path) -> None:
@@ -160,3 +164,54 @@ def test_jobs_list_newest_first(admin: TestClient, tmp_path: Path) -> None:
     assert [j["kind"] for j in admin.get("/api/v1/jobs", params={"kind": "ingest"}).json()] == [
         "ingest"
     ]
+
+
+def test_poses_with_bad_data_are_counted_as_failures_and_listed(tmp_path: Path) -> None:
+    settings = make_settings(tmp_path, pipeline="tests.api.fake_pipeline:bad_data")
+    with TestClient(create_app(settings)) as client:
+        make_user(client, "ada", role="admin")
+        login(client, "ada")
+        dataset = _dataset(client, tmp_path, poses=4)
+        job = wait_for_job(client, _detect(client, dataset)["id"])
+        assert (job["status"], job["failure_count"]) == ("succeeded", 2)
+        failures = client.get(f"/api/v1/jobs/{job['id']}/failures").json()
+        assert len(failures) == 2
+        assert all(f["reason"].endswith("is unreadable") for f in failures)
+
+
+def test_reviewer_job_quota_is_enforced_and_set_by_admins(tmp_path: Path) -> None:
+    settings = make_settings(tmp_path, pipeline=FAKE, run_jobs=False, max_active_jobs=2)
+    with TestClient(create_app(settings)) as admin, TestClient(admin.app) as rev:
+        make_user(admin, "ada", role="admin")
+        bea = make_user(admin, "bea")
+        login(admin, "ada")
+        login(rev, "bea")
+        dataset = _dataset_row(admin, tmp_path)
+        codes = [_detect_response(rev, dataset).status_code for _ in range(3)]
+        assert codes == [202, 202, 429]
+        refused = _detect_response(rev, dataset)
+        assert refused.json()["detail"] == (
+            "'bea' already has 2 jobs queued or running, the limit is 2; wait for one to finish"
+        )
+        response = admin.patch(f"/api/v1/users/{bea.id}", json={"max_active_jobs": 3})
+        assert response.status_code == 200, response.text
+        assert _detect_response(rev, dataset).status_code == 202
+        assert _detect_response(rev, dataset).status_code == 429
+        assert _detect_response(admin, dataset).status_code == 202  # admins have no quota
+
+
+def _dataset_row(client: TestClient, tmp_path: Path) -> dict[str, Any]:
+    from app.services.ingest import read_v1_folder, store_payload
+
+    payload = read_v1_folder(write_v1_dataset(tmp_path / "q", poses=1))
+    with sessions(client)() as session:
+        dataset_id = store_payload(session=session, payload=payload)["dataset_id"]
+        session.commit()
+    return client.get(f"/api/v1/datasets/{dataset_id}").json()
+
+
+def _detect_response(client: TestClient, dataset: dict[str, Any]) -> Any:
+    return client.post(
+        f"/api/v1/datasets/{dataset['id']}/detect",
+        json={"model_set_id": dataset["model_set_ids"][0]},
+    )

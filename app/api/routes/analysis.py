@@ -2,11 +2,19 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Any
 
-from fastapi import APIRouter, Query
+from fastapi import APIRouter
 
-from app.api.deps import CurrentUser, DatasetDep, SessionDep
+from app.api.deps import (
+    CurrentUser,
+    DatasetDep,
+    IdListQuery,
+    IdQuery,
+    OptionalIdQuery,
+    OptionalSolQuery,
+    SessionDep,
+)
 from app.core.errors import AppError
 from app.services.catalog import dataset_model_set_ids
 from app.services.scoring import scoring_report
@@ -26,13 +34,13 @@ def read_summary(session: SessionDep, user: CurrentUser) -> dict[str, Any]:
 def read_trend(
     session: SessionDep,
     user: CurrentUser,
-    model_set_id: Annotated[list[int], Query()],
-    rig_id: int | None = None,
-    dataset_id: int | None = None,
+    model_set_id: IdListQuery,
+    rig_id: OptionalIdQuery = None,
+    dataset_id: OptionalIdQuery = None,
     resolution: str | None = None,
     data_set: str | None = None,
-    sol_min: int | None = None,
-    sol_max: int | None = None,
+    sol_min: OptionalSolQuery = None,
+    sol_max: OptionalSolQuery = None,
 ) -> dict[str, Any]:
     """Residual length vs sol, one panel per ``model_set_id`` (repeat the parameter)."""
     return residual_trend(
@@ -50,7 +58,7 @@ def read_trend(
 
 @router.get("/datasets/{dataset_id}/scoring")
 def read_scoring(
-    session: SessionDep, user: CurrentUser, dataset: DatasetDep, model_set_id: int
+    session: SessionDep, user: CurrentUser, dataset: DatasetDep, model_set_id: IdQuery
 ) -> dict[str, Any]:
     """KVRes Tables 1 and 2 (consensus, per reviewer), agreement, disagreements."""
     if model_set_id not in dataset_model_set_ids(session=session, dataset=dataset):

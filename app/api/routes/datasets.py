@@ -3,10 +3,21 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Annotated
 
-from fastapi import APIRouter, status
+from fastapi import APIRouter, Query, status
 
-from app.api.deps import AdminUser, CurrentUser, DatasetDep, RunnerDep, SessionDep
+from app.api.deps import (
+    AdminUser,
+    CountQuery,
+    CurrentUser,
+    DatasetDep,
+    JobUser,
+    OptionalIdQuery,
+    OptionalSolQuery,
+    RunnerDep,
+    SessionDep,
+)
 from app.core.errors import AppError
 from app.jobs.kinds import JOB_KINDS
 from app.schemas import DatasetDetailOut, DatasetOut, DetectIn, ExportIn, IngestIn, JobOut, PoseOut
@@ -23,7 +34,7 @@ router = APIRouter(prefix="/datasets", tags=["datasets"])
 
 @router.get("")
 def read_datasets(
-    session: SessionDep, user: CurrentUser, rig_id: int | None = None
+    session: SessionDep, user: CurrentUser, rig_id: OptionalIdQuery = None
 ) -> list[DatasetOut]:
     return [DatasetOut.model_validate(d) for d in list_datasets(session=session, rig_id=rig_id)]
 
@@ -43,11 +54,11 @@ def read_dataset(session: SessionDep, dataset: DatasetDep) -> DatasetDetailOut:
 def read_poses(
     session: SessionDep,
     dataset: DatasetDep,
-    sol_min: int | None = None,
-    sol_max: int | None = None,
+    sol_min: OptionalSolQuery = None,
+    sol_max: OptionalSolQuery = None,
     data_set: str | None = None,
-    offset: int = 0,
-    limit: int = 500,
+    offset: CountQuery = 0,
+    limit: Annotated[int, Query(ge=1, le=5000)] = 500,
 ) -> list[PoseOut]:
     poses = list_poses(
         session=session,
@@ -56,7 +67,7 @@ def read_poses(
         sol_max=sol_max,
         data_set=data_set,
         offset=offset,
-        limit=min(limit, 5000),
+        limit=limit,
     )
     return [PoseOut.model_validate(p) for p in poses]
 
@@ -105,7 +116,7 @@ def _start(
 
 @router.post("/{dataset_id}/detect", status_code=status.HTTP_202_ACCEPTED)
 def detect_dataset(
-    session: SessionDep, user: CurrentUser, runner: RunnerDep, dataset: DatasetDep, body: DetectIn
+    session: SessionDep, user: JobUser, runner: RunnerDep, dataset: DatasetDep, body: DetectIn
 ) -> JobOut:
     """Queue a detect + triangulate + residuals job for one of the dataset's model sets."""
     return _start(session, user, runner, dataset, "detect", body.model_set_id)
@@ -113,7 +124,7 @@ def detect_dataset(
 
 @router.post("/{dataset_id}/export", status_code=status.HTTP_202_ACCEPTED)
 def export_dataset(
-    session: SessionDep, user: CurrentUser, runner: RunnerDep, dataset: DatasetDep, body: ExportIn
+    session: SessionDep, user: JobUser, runner: RunnerDep, dataset: DatasetDep, body: ExportIn
 ) -> JobOut:
     """Queue an export of the accepted detections (CSV, JSON, v1 folder)."""
     return _start(session, user, runner, dataset, "export", body.model_set_id)

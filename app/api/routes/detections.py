@@ -6,7 +6,15 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, Query
 
-from app.api.deps import CurrentUser, DetectionDep, SessionDep, SettingsDep
+from app.api.deps import (
+    CountQuery,
+    CurrentUser,
+    DetectionDep,
+    OptionalIdQuery,
+    OptionalSolQuery,
+    SessionDep,
+    SettingsDep,
+)
 from app.core.errors import AppError
 from app.schemas import DetectionOut
 from app.services.detections import (
@@ -24,14 +32,14 @@ router = APIRouter(prefix="/detections", tags=["detections"])
 def read_detections(
     session: SessionDep,
     user: CurrentUser,
-    dataset_id: int | None = None,
-    model_set_id: int | None = None,
-    pose_id: int | None = None,
-    rig_id: int | None = None,
+    dataset_id: OptionalIdQuery = None,
+    model_set_id: OptionalIdQuery = None,
+    pose_id: OptionalIdQuery = None,
+    rig_id: OptionalIdQuery = None,
     data_set: str | None = None,
     resolution: str | None = None,
-    sol_min: int | None = None,
-    sol_max: int | None = None,
+    sol_min: OptionalSolQuery = None,
+    sol_max: OptionalSolQuery = None,
     residual_min_mm: float | None = None,
     residual_max_mm: float | None = None,
     metric: Annotated[
@@ -39,8 +47,8 @@ def read_detections(
     ] = None,
     queue: bool = False,
     mine_unreviewed: bool = False,
-    offset: int = 0,
-    limit: int = 100,
+    offset: CountQuery = 0,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 100,
 ) -> list[DetectionOut]:
     """Detections, most suspect first; ``queue=true`` keeps those that need review."""
     try:
@@ -62,7 +70,7 @@ def read_detections(
         needs_review=queue,
         unreviewed_by=user.id if mine_unreviewed else None,
     )
-    found = list_detections(session=session, filters=filters, offset=offset, limit=min(limit, 1000))
+    found = list_detections(session=session, filters=filters, offset=offset, limit=limit)
     return [detection_out(session=session, detection=d, user=user) for d in found]
 
 

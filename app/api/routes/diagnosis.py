@@ -7,10 +7,18 @@ from typing import Any
 from fastapi import APIRouter, status
 from pydantic import BaseModel, Field
 
-from app.api.deps import CurrentUser, DatasetDep, JobDep, RunnerDep, SessionDep, SettingsDep
+from app.api.deps import (
+    CurrentUser,
+    DatasetDep,
+    JobDep,
+    JobUser,
+    RunnerDep,
+    SessionDep,
+    SettingsDep,
+)
 from app.core.errors import AppError
 from app.jobs.kinds import JOB_KINDS
-from app.schemas import JobOut
+from app.schemas import MAX_INT, JobOut
 from app.services.catalog import dataset_model_set_ids
 from app.services.diagnosis import diagnosis_document, save_extended_model
 from app.services.jobs import create_job
@@ -23,7 +31,7 @@ router = APIRouter(tags=["diagnosis"])
 class DiagnoseIn(BaseModel):
     """A diagnosis of the dataset's accepted detections made with one model set."""
 
-    model_set_id: int
+    model_set_id: int = Field(ge=1, le=MAX_INT)
 
 
 class SaveExtendedIn(BaseModel):
@@ -34,7 +42,7 @@ class SaveExtendedIn(BaseModel):
 
 @router.post("/datasets/{dataset_id}/diagnose", status_code=status.HTTP_202_ACCEPTED)
 def diagnose_dataset(
-    session: SessionDep, user: CurrentUser, runner: RunnerDep, dataset: DatasetDep, body: DiagnoseIn
+    session: SessionDep, user: JobUser, runner: RunnerDep, dataset: DatasetDep, body: DiagnoseIn
 ) -> JobOut:
     """Queue a diagnosis: findings, estimates, gain, residual structure, extended model."""
     if body.model_set_id not in dataset_model_set_ids(session=session, dataset=dataset):

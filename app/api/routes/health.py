@@ -1,11 +1,11 @@
-"""GET /health: the server and its database answer."""
+"""GET /health: the server, its database and its job runner."""
 
 from __future__ import annotations
 
 from fastapi import APIRouter
 from sqlalchemy import text
 
-from app.api.deps import RunnerDep, SessionDep
+from app.api.deps import RunnerDep, SessionDep, SettingsDep
 from app.schemas import HealthOut
 from kvres_core import __version__
 
@@ -13,6 +13,16 @@ router = APIRouter(tags=["health"])
 
 
 @router.get("/health")
-def health(session: SessionDep, runner: RunnerDep) -> HealthOut:
+def health(session: SessionDep, settings: SettingsDep, runner: RunnerDep) -> HealthOut:
+    """The database answers; the job runner's loop and pool are in order."""
     session.execute(text("SELECT 1"))
-    return HealthOut(status="ok", database="ok", version=__version__, job_runner=runner.running)
+    state = runner.state()
+    healthy = state.pool_ok and (state.running or not settings.run_jobs)
+    return HealthOut(
+        status="ok" if healthy else "degraded",
+        database="ok",
+        version=__version__,
+        job_runner=state.running,
+        job_pool_ok=state.pool_ok,
+        job_pool_restarts=state.pool_restarts,
+    )

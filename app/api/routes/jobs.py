@@ -1,17 +1,27 @@
-"""Jobs: list, read, log, cancel, retry, download an export's files."""
+"""Jobs: list, read, log, failed items, cancel, retry, download an export's files."""
 
 from __future__ import annotations
 
 import io
 import zipfile
+from typing import Annotated
 
-from fastapi import APIRouter, Response
+from fastapi import APIRouter, Query, Response
 from fastapi.responses import FileResponse
 
-from app.api.deps import CurrentUser, EditableJob, JobDep, RunnerDep, SessionDep, SettingsDep
+from app.api.deps import (
+    CountQuery,
+    CurrentUser,
+    EditableJob,
+    JobDep,
+    JobUser,
+    RunnerDep,
+    SessionDep,
+    SettingsDep,
+)
 from app.core.errors import AppError
-from app.schemas import JobLogOut, JobOut
-from app.services.jobs import cancel_job, job_log, list_jobs, retry_job
+from app.schemas import JobFailureOut, JobLogOut, JobOut
+from app.services.jobs import cancel_job, job_failures, job_log, list_jobs, retry_job
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
 
@@ -24,9 +34,9 @@ def read_jobs(
     user: CurrentUser,
     status: str | None = None,
     kind: str | None = None,
-    limit: int = 100,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 100,
 ) -> list[JobOut]:
-    jobs = list_jobs(session=session, status=status, kind=kind, limit=min(limit, 1000))
+    jobs = list_jobs(session=session, status=status, kind=kind, limit=limit)
     return [JobOut.model_validate(j) for j in jobs]
 
 
@@ -36,11 +46,17 @@ def read_job(job: JobDep) -> JobOut:
 
 
 @router.get("/{job_id}/log")
-def read_job_log(session: SessionDep, job: JobDep, after_id: int = 0) -> list[JobLogOut]:
+def read_job_log(session: SessionDep, job: JobDep, after_id: CountQuery = 0) -> list[JobLogOut]:
     return [
         JobLogOut.model_validate(line)
         for line in job_log(session=session, job=job, after_id=after_id)
     ]
+
+
+@router.get("/{job_id}/failures")
+def read_job_failures(session: SessionDep, job: JobDep) -> list[JobFailureOut]:
+    """The items of the job that failed (a pose, a folder), each with its reason."""
+    return [JobFailureOut.model_validate(f) for f in job_failures(session=session, job=job)]
 
 
 @router.post("/{job_id}/cancel")
@@ -49,7 +65,7 @@ def cancel(session: SessionDep, job: EditableJob) -> JobOut:
 
 
 @router.post("/{job_id}/retry")
-def retry(session: SessionDep, runner: RunnerDep, job: EditableJob) -> JobOut:
+def retry(session: SessionDep, runner: RunnerDep, user: JobUser, job: EditableJob) -> JobOut:
     out = JobOut.model_validate(retry_job(session=session, job=job))
     session.commit()
     runner.wake()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from app.api.deps import CurrentUser, ModelSetDep, SessionDep
+from app.api.deps import CurrentUser, ModelSetDep, OptionalIdQuery, SessionDep
 from app.schemas import ModelSetDetailOut, ModelSetOut, RigOut
 from app.services.catalog import list_model_sets, list_rigs
 
@@ -18,7 +18,10 @@ def read_rigs(session: SessionDep, user: CurrentUser) -> list[RigOut]:
 
 @router.get("/model-sets")
 def read_model_sets(
-    session: SessionDep, user: CurrentUser, rig_id: int | None = None, dataset_id: int | None = None
+    session: SessionDep,
+    user: CurrentUser,
+    rig_id: OptionalIdQuery = None,
+    dataset_id: OptionalIdQuery = None,
 ) -> list[ModelSetOut]:
     sets = list_model_sets(session=session, rig_id=rig_id, dataset_id=dataset_id)
     return [ModelSetOut.model_validate(s) for s in sets]

@@ -7,11 +7,21 @@ from typing import Annotated, Any, Literal
 from fastapi import APIRouter, Query, Response, status
 from pydantic import BaseModel, Field
 
-from app.api.deps import CurrentUser, DatasetDep, ModelSetDep, RunnerDep, SessionDep
+from app.api.deps import (
+    CurrentUser,
+    DatasetDep,
+    IdListQuery,
+    JobUser,
+    ModelSetDep,
+    OptionalIdQuery,
+    OptionalSolQuery,
+    RunnerDep,
+    SessionDep,
+)
 from app.core.errors import AppError
 from app.jobs.kinds import JOB_KINDS
 from app.models import CameraModelSet
-from app.schemas import JobOut
+from app.schemas import MAX_INT, JobOut
 from app.services.catalog import dataset_model_set_ids
 from app.services.refit import compare_sets, model_set_zip, start_refit
 
@@ -23,13 +33,13 @@ router = APIRouter(tags=["refit"])
 class RefitIn(BaseModel):
     """A refit: the starting model set, the data window, the free parameters and weights."""
 
-    model_set_id: int
+    model_set_id: int = Field(ge=1, le=MAX_INT)
     subset: Literal["pose", "pose+intrinsics", "all"] = "pose+intrinsics"
     weights: Literal["unity", "target", "approach"] = "unity"
     loss: Literal["linear", "soft_l1", "huber"] = "linear"
     name: str = Field("hips", min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")
-    sol_min: int | None = None
-    sol_max: int | None = None
+    sol_min: OptionalSolQuery = None
+    sol_max: OptionalSolQuery = None
     data_sets: list[str] | None = None
     resolution: Literal["full", "half"] | None = None
     target_m: list[float] | None = Field(None, min_length=3, max_length=3)
@@ -37,7 +47,7 @@ class RefitIn(BaseModel):
 
 @router.post("/datasets/{dataset_id}/refit", status_code=status.HTTP_202_ACCEPTED)
 def refit_dataset(
-    session: SessionDep, user: CurrentUser, runner: RunnerDep, dataset: DatasetDep, body: RefitIn
+    session: SessionDep, user: JobUser, runner: RunnerDep, dataset: DatasetDep, body: RefitIn
 ) -> JobOut:
     """Queue a HIPS refit of a model set on the dataset's accepted detections in a window."""
     model_set = session.get(CameraModelSet, body.model_set_id)
@@ -62,9 +72,9 @@ def compare(
     session: SessionDep,
     user: CurrentUser,
     dataset: DatasetDep,
-    model_set_id: Annotated[list[int], Query()],
-    data_model_set_id: int | None = None,
-    sols_per_bin: Annotated[int, Query(ge=1)] = 10,
+    model_set_id: IdListQuery,
+    data_model_set_id: OptionalIdQuery = None,
+    sols_per_bin: Annotated[int, Query(ge=1, le=100_000)] = 10,
 ) -> dict[str, Any]:
     """Residual statistics per window and model set, and trend panels, on the same data:
     the accepted detections of ``data_model_set_id`` (default: the first ``model_set_id``)."""
