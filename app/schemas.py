@@ -5,7 +5,7 @@ from __future__ import annotations
 import datetime as dt
 from typing import Annotated, Any, Literal
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, RootModel
 
 #: The largest id or count the database stores (a signed 64-bit integer).
 MAX_INT = 2**63 - 1
@@ -22,11 +22,14 @@ def _as_utc(value: dt.datetime) -> dt.datetime:
 UtcDatetime = Annotated[dt.datetime, AfterValidator(_as_utc)]
 
 __all__ = [
+    "ERROR_RESPONSES",
     "CameraModelOut",
     "DatasetDetailOut",
     "DatasetOut",
     "DetectIn",
     "DetectionOut",
+    "ErrorOrValidationOut",
+    "ErrorOut",
     "ExportIn",
     "HealthOut",
     "IngestIn",
@@ -52,6 +55,36 @@ __all__ = [
 
 class _Orm(BaseModel):
     model_config = ConfigDict(from_attributes=True)
+
+
+class ErrorOut(BaseModel):
+    """An expected failure: the message and its code (app.core.errors)."""
+
+    detail: str
+    code: str | None = None
+
+
+class ValidationErrorOut(BaseModel):
+    """A request that does not match the schema: one entry per wrong field."""
+
+    detail: list[dict[str, Any]]
+
+
+class ErrorOrValidationOut(RootModel[ErrorOut | ValidationErrorOut]):
+    """A 422: a request that does not match the schema, or a value the service refused."""
+
+
+#: The error answers any API operation may give, for the OpenAPI schema.
+ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
+    400: {"model": ErrorOut, "description": "a body that cannot be parsed"},
+    401: {"model": ErrorOut, "description": "not logged in"},
+    403: {"model": ErrorOut, "description": "no CSRF token, or not allowed"},
+    404: {"model": ErrorOut, "description": "not found"},
+    409: {"model": ErrorOut, "description": "conflicts with the current state"},
+    422: {"model": ErrorOrValidationOut, "description": "invalid request"},
+    429: {"model": ErrorOut, "description": "too many attempts or jobs; see Retry-After"},
+    503: {"model": ErrorOut, "description": "busy; see Retry-After"},
+}
 
 
 class HealthOut(BaseModel):

@@ -20,10 +20,11 @@ from app.api.routes import (
     reviews,
     users,
 )
+from app.schemas import ERROR_RESPONSES
 
 __all__ = ["api_router"]
 
-api_router = APIRouter(dependencies=[Depends(verify_csrf)])
+api_router = APIRouter(dependencies=[Depends(verify_csrf)], responses=ERROR_RESPONSES)
 for module in (
     health,
     login,
