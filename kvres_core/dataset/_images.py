@@ -12,20 +12,52 @@ import numpy.typing as npt
 
 from kvres_core.errors import DatasetError
 
-__all__ = ["read_image", "write_image"]
+__all__ = ["png_size", "read_image", "write_image"]
+
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
-def read_image(path: str | PathLike[str]) -> npt.NDArray[np.uint8] | npt.NDArray[np.uint16]:
-    """Read an 8- or 16-bit grayscale PNG as a (lines, samples) array.
+def png_size(path: str | PathLike[str]) -> tuple[int, int]:
+    """(samples, lines) of a PNG, read from its IHDR chunk only (the first 24 bytes).
 
     Raises
     ------
     DatasetError
-        When the file is missing, unreadable, or not single-channel 8/16-bit.
+        When the file cannot be read or does not start like a PNG.
+    """
+    p = Path(path)
+    try:
+        with p.open("rb") as f:
+            head = f.read(24)
+    except OSError as exc:
+        raise DatasetError(f"{p}: cannot be read: {exc.strerror}") from exc
+    # PNG: 8-byte signature, then the IHDR chunk: length (4), b"IHDR", width (4), height (4).
+    if len(head) < 24 or not head.startswith(_PNG_SIGNATURE) or head[12:16] != b"IHDR":
+        raise DatasetError(f"{p}: not a PNG (no IHDR header), expected a PNG image")
+    return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+
+
+def read_image(
+    path: str | PathLike[str], *, max_pixels: int | None = None
+) -> npt.NDArray[np.uint8] | npt.NDArray[np.uint16]:
+    """Read an 8- or 16-bit grayscale PNG as a (lines, samples) array.
+
+    With ``max_pixels``, a PNG with more pixels is refused from its header, before decoding.
+
+    Raises
+    ------
+    DatasetError
+        When the file is missing, unreadable, too large, or not single-channel 8/16-bit.
     """
     p = Path(path)
     if not p.is_file():
         raise DatasetError(f"{p}: image not found, expected an 8- or 16-bit grayscale PNG")
+    if max_pixels is not None and p.suffix.lower() == ".png":
+        width, height = png_size(p)
+        if width * height > max_pixels:
+            raise DatasetError(
+                f"{p}: image is {width} x {height} pixels, over the limit of {max_pixels}"
+            )
     image = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
     if image is None:
         raise DatasetError(f"{p}: cannot decode the image, expected an 8- or 16-bit grayscale PNG")

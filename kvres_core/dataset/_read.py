@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import csv
-import io
 import json
 import os
 import re
 from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 from os import PathLike
 from pathlib import Path
 from typing import Any, cast
@@ -17,6 +17,7 @@ import numpy as np
 from kvres_core import _json_lines
 from kvres_core.arm import ArmModel, arm_from_dict
 from kvres_core.camera import CameraModel, parse_model
+from kvres_core.dataset._images import png_size
 from kvres_core.dataset._types import (
     FLOAT_WHAT,
     FORMAT_NAME,
@@ -47,13 +48,44 @@ def _fail(file: str, line: int | None, field_name: str | None, message: str) -> 
     return DatasetError(str(Problem(file, line, field_name, message)))
 
 
-def _read_text(path: Path, file: str) -> str:
+#: Longest line of a CSV file; a longer one fails its row (the csv module's own limit is 128 KiB).
+MAX_CSV_LINE_BYTES = 64 * 1024
+
+
+def _outside(root: Path, path: Path) -> Path | None:
+    """Where ``path`` leads when a link takes it out of ``root`` (None when it stays inside)."""
+    target = path.resolve()
+    return None if target.is_relative_to(root.resolve()) else target
+
+
+def _link_problem(path: Path, file: str) -> Problem | None:
+    """A problem when ``path`` (``file`` in the dataset folder) links out of the folder."""
+    target = _outside(path.parents[len(Path(file).parts) - 1], path)
+    if target is None:
+        return None
+    message = f"is a link to {str(target)!r} outside the dataset folder, expected a file in it"
+    return Problem(file, None, None, message)
+
+
+def _read_bytes(path: Path, file: str) -> bytes:
+    problem = _link_problem(path, file)
+    if problem is not None:
+        raise DatasetError(str(problem))
     try:
-        return path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise _fail(file, None, None, f"is not UTF-8 text (byte {exc.start})") from exc
+        return path.read_bytes()
     except OSError as exc:
         raise _fail(file, None, None, f"cannot be read: {exc.strerror}") from exc
+
+
+def _read_text(path: Path, file: str) -> str:
+    data = _read_bytes(path, file)
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = data[: exc.start].count(b"\n") + 1
+        column = exc.start - (data.rfind(b"\n", 0, exc.start) + 1) + 1
+        message = f"is not UTF-8 text: byte {data[exc.start]:#04x} at column {column}"
+        raise _fail(file, line, None, message) from exc
 
 
 def _key_line(obj: object, key: str) -> int | None:
@@ -174,6 +206,9 @@ def _find_model(folder: Path, side: str) -> tuple[Path | None, str | None]:
 
 
 def _read_model_file(path: Path, file: str) -> tuple[CameraModel | None, Problem | None]:
+    problem = _link_problem(path, file)
+    if problem is not None:
+        return None, problem
     try:
         text = path.read_bytes().decode("latin-1")
     except OSError as exc:
@@ -253,22 +288,63 @@ def _read_model_sets(root: Path, meta: DatasetMeta) -> tuple[dict[str, ModelSet]
     return sets, problems
 
 
-def _csv_rows(path: Path, file: str) -> tuple[list[str], list[tuple[int, list[str]]]]:
-    """Header and (line, fields) of each non-blank row; line is where the row ends."""
-    text = _read_text(path, file)
-    reader = csv.reader(io.StringIO(text, newline=""))
+def _csv_lines(data: bytes, file: str) -> tuple[list[str], list[Problem]]:
+    """The decoded lines of a CSV file; a line that is not UTF-8 text, holds a NUL or is over
+    :data:`MAX_CSV_LINE_BYTES` is a problem and left blank (its row fails, no other)."""
+    lines: list[str] = []
+    problems: list[Problem] = []
+    for number, raw in enumerate(data.splitlines(keepends=True), start=1):
+        body = raw.rstrip(b"\r\n")
+        message = None
+        if len(body) > MAX_CSV_LINE_BYTES:
+            message = f"has {len(body)} bytes, expected at most {MAX_CSV_LINE_BYTES} per line"
+        elif b"\x00" in body:
+            message = f"holds a NUL byte at column {body.index(0) + 1}, expected text"
+        else:
+            try:
+                text = body.decode("utf-8-sig" if number == 1 else "utf-8")
+            except UnicodeDecodeError as exc:
+                message = (
+                    f"is not UTF-8 text: byte {body[exc.start]:#04x} at column {exc.start + 1}"
+                )
+        if message is not None:
+            if number == 1:
+                raise _fail(file, 1, None, f"header {message}")
+            problems.append(Problem(file, number, None, message))
+            text = ""
+        lines.append(text + "\n")
+    return lines, problems
+
+
+def _csv_rows(
+    path: Path, file: str
+) -> tuple[list[str], list[tuple[int, list[str]]], list[Problem]]:
+    """Header, (line, fields) of each non-blank row (line: where the row ends), and the lines
+    left out. A row the csv module cannot parse is left out too; the header must parse."""
+    lines, problems = _csv_lines(_read_bytes(path, file), file)
+    reader = csv.reader(lines)
     try:
         header = next(reader, None)
-        if header is None:
-            raise _fail(file, 1, None, "is empty, expected a header row")
-        rows = [(reader.line_num, row) for row in reader if any(cell.strip() for cell in row)]
     except csv.Error as exc:
         raise _fail(file, reader.line_num, None, f"is not valid CSV: {exc}") from exc
+    if header is None:
+        raise _fail(file, 1, None, "is empty, expected a header row")
+    rows: list[tuple[int, list[str]]] = []
+    while True:
+        try:
+            row = next(reader, None)
+        except csv.Error as exc:
+            problems.append(Problem(file, reader.line_num, None, f"is not valid CSV: {exc}"))
+            continue
+        if row is None:
+            break
+        if any(cell.strip() for cell in row):
+            rows.append((reader.line_num, row))
     header = [h.strip() for h in header]
     for i, name in enumerate(header):
         if name in header[:i]:
             raise _fail(file, 1, name, f"column {name!r} appears twice, expected unique columns")
-    return header, rows
+    return header, rows, problems
 
 
 def _check_header(file: str, header: Sequence[str], required: Sequence[str]) -> None:
@@ -298,13 +374,12 @@ def _read_measurements(
     if not path.is_file():
         return [], []
     try:
-        header, rows = _csv_rows(path, file)
+        header, rows, problems = _csv_rows(path, file)
         _check_header(file, header, MEASUREMENT_COLUMNS)
     except DatasetError as exc:
         return [], [Problem(file, None, None, f"left out: {exc}")]
     known = (*MEASUREMENT_COLUMNS, "score")
     out: list[tuple[int, Measurement]] = []
-    problems: list[Problem] = []
     seen: dict[tuple[str, str, str], int] = {}
     for line, row in rows:
         if len(row) != len(header):
@@ -364,6 +439,29 @@ def _read_measurements(
     return out, problems
 
 
+@dataclass(frozen=True)
+class _ImageLimits:
+    """The largest image a pose may have: (samples, lines) at its resolution, and pixels."""
+
+    full_size: tuple[int, int]
+    max_pixels: int
+
+    def problem(self, path: Path, resolution: str) -> str | None:
+        """What is wrong with the image at ``path`` (read from its header only), or None."""
+        try:
+            width, height = png_size(path)
+        except DatasetError:
+            return None  # not a PNG this reader can size: the detector reports it
+        w, h = self.full_size
+        if resolution == "half":
+            w, h = (w + 1) // 2, (h + 1) // 2
+        if width * height > self.max_pixels:
+            return f"has {width} x {height} pixels, over the limit of {self.max_pixels} pixels"
+        if width > w or height > h:
+            return f"is {width} x {height} pixels, expected at most {w} x {h} ({resolution})"
+        return None
+
+
 def _image_path(
     root: Path, file: str, line: int, column: str, text: str, measured: bool
 ) -> tuple[Path | None, Problem | None, bool]:
@@ -379,6 +477,13 @@ def _image_path(
         message = f"{column} is {text!r}, expected a path relative to the dataset folder"
         return None, Problem(file, line, column, message), False
     path = root / rel
+    target = _outside(root, path)
+    if target is not None:
+        message = (
+            f"{column} is {text!r}, a link to {str(target)!r} outside the dataset folder, "
+            "expected a file in it"
+        )
+        return None, Problem(file, line, column, message), False
     if path.is_file():
         return path, None, True
     note = f"; measurements.csv covers the {side} camera" if measured else ""
@@ -387,20 +492,19 @@ def _image_path(
 
 
 def _read_poses(
-    root: Path, n_joints: int, measured: set[tuple[str, Camera]]
+    root: Path, n_joints: int, measured: set[tuple[str, Camera]], limits: _ImageLimits
 ) -> tuple[list[Pose], set[str], list[Problem]]:
     """Poses that could be read, every pose_id seen in the file, and the problems."""
     file = "poses.csv"
     path = root / file
     if not path.is_file():
         raise _fail(file, None, None, f"not found in {root}, expected one row per pose")
-    header, rows = _csv_rows(path, file)
+    header, rows, problems = _csv_rows(path, file)
     joints = [f"joint{i}" for i in range(1, n_joints + 1)]
     required = ["pose_id", "sol", "resolution", *joints, "left_image", "right_image"]
     _check_header(file, header, required)
     known = {*required, *OPTIONAL_POSE_COLUMNS}
     poses: list[Pose] = []
-    problems: list[Problem] = []
     seen: dict[str, int] = {}
     mentioned: set[str] = set()  # every pose_id of the file, also of rows left out
     id_column = header.index("pose_id")
@@ -451,6 +555,8 @@ def _read_poses(
             image, problem, ok = _image_path(
                 root, file, line, column, cells[column].strip(), (pose_id, side) in measured
             )
+            if image is not None and (size := limits.problem(image, resolution)) is not None:
+                problem, ok, image = Problem(file, line, column, f"{column} {size}"), False, None
             images[column] = image
             survives = survives and ok
             if problem is not None:
@@ -498,13 +604,16 @@ def _unknown_files(root: Path, model_sets: Iterable[str]) -> list[Path]:
     return sorted(out)
 
 
-def read_dataset(path: str | PathLike[str]) -> Dataset:
+def read_dataset(path: str | PathLike[str], *, max_image_pixels: int = 40_000_000) -> Dataset:
     """Read a dataset folder in format v1.
 
     Parameters
     ----------
     path : path-like
         The dataset folder.
+    max_image_pixels : int
+        A pose whose image has more pixels (or more samples or lines than ``image_size`` at
+        its resolution) is left out; only the image's header is read.
 
     Returns
     -------
@@ -526,7 +635,8 @@ def read_dataset(path: str | PathLike[str]) -> Dataset:
     model_sets, problems = _read_model_sets(root, meta)
     measured_rows, measurement_problems = _read_measurements(root, {f.name for f in fiducials})
     measured = {(m.pose_id, m.camera) for _, m in measured_rows}
-    poses, pose_ids, pose_problems = _read_poses(root, joint_count(arm), measured)
+    limits = _ImageLimits(meta.image_size, max_image_pixels)
+    poses, pose_ids, pose_problems = _read_poses(root, joint_count(arm), measured, limits)
     problems += pose_problems + measurement_problems
     kept = {p.pose_id for p in poses}
     measurements: list[Measurement] = []
