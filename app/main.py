@@ -84,7 +84,11 @@ def create_app(settings: Settings | None = None, *, executor: Executor | None = 
             session_factory=sessions,
             executor=pool,
             kinds=JOB_KINDS,
-            context=JobContext(data_dir=settings.data_dir.resolve(), pipeline=settings.pipeline),
+            context=JobContext(
+                data_dir=settings.data_dir.resolve(),
+                pipeline=settings.pipeline,
+                max_image_pixels=settings.max_image_pixels,
+            ),
             poll_interval_s=settings.job_poll_interval_s,
             max_in_flight=2 * settings.workers,
             replace_executor=None if executor is not None else lambda: make_executor(settings),

@@ -20,6 +20,7 @@ class JobContext:
 
     data_dir: Path
     pipeline: str
+    max_image_pixels: int = 40_000_000
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,10 @@
 """Images for the browser: a pose's camera image stretched to 8 bits, score maps as heat maps.
 
+Serving is bounded in memory: a PNG over ``max_pixels`` is refused from its header (never
+decoded), at most :data:`DECODE_SLOTS` images are decoded at once, an image wider or taller
+than ``max_side_px`` is shrunk (area average) before it is stretched, and each preview is kept
+as a file in a cache folder, so an image is decoded once, not once per request.
+
 Camera images are 8- or 16-bit; a 16-bit hazcam frame uses a few hundred of its 65536 levels,
 so it is stretched linearly between two percentiles of its own histogram (0.5 % and 99.5 % by
 default) to 0-255 before it is sent as a PNG. Score maps (KVRes Fig. 3 c, d) are coloured with
@@ -14,7 +19,9 @@ array([[  0,  85],
 
 from __future__ import annotations
 
-from functools import lru_cache
+import hashlib
+import os
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -22,19 +29,50 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from kvres_core.dataset import png_size
 from kvres_core.dataset import read_image as read_png
 from kvres_core.pds import read_image as read_pds
 
-__all__ = ["display_png", "heatmap_png", "read_camera_image", "stretch_to_8bit"]
+__all__ = [
+    "DECODE_SLOTS",
+    "ImageTooLargeError",
+    "crop_png",
+    "display_png",
+    "heatmap_png",
+    "read_camera_image",
+    "stretch_to_8bit",
+]
+
+#: Camera images decoded at once by the web server.
+DECODE_SLOTS = 2
+_decode_slots = threading.BoundedSemaphore(DECODE_SLOTS)
+
+
+class ImageTooLargeError(ValueError):
+    """The image has more pixels than allowed; ``pixels`` and ``limit`` say how many."""
+
+    def __init__(self, pixels: int, limit: int) -> None:
+        super().__init__(f"{pixels} pixels, over the limit of {limit}")
+        self.pixels = pixels
+        self.limit = limit
+
 
 _NAN_BGR = (48, 48, 48)
 
 
-def read_camera_image(path: str | Path) -> npt.NDArray[Any]:
-    """A pose image as a (lines, samples) array: a PNG, or a PDS3 product (.IMG / .LBL)."""
+def read_camera_image(path: str | Path, *, max_pixels: int | None = None) -> npt.NDArray[Any]:
+    """A pose image as a (lines, samples) array: a PNG, or a PDS3 product (.IMG / .LBL).
+
+    With ``max_pixels``, a PNG with more pixels raises :class:`ImageTooLargeError` from its
+    header, before anything is decoded.
+    """
     text = str(path)
     if text.lower().endswith((".img", ".lbl")):
         return np.asarray(read_pds(text))
+    if max_pixels is not None and text.lower().endswith(".png") and Path(text).is_file():
+        width, height = png_size(text)
+        if width * height > max_pixels:
+            raise ImageTooLargeError(width * height, max_pixels)
     return np.asarray(read_png(text))
 
 
@@ -67,19 +105,79 @@ def _encode(image: npt.NDArray[np.uint8]) -> bytes:
     return bytes(buffer.tobytes())
 
 
-@lru_cache(maxsize=64)
-def _display_png_cached(path: str, mtime_ns: int, low_pct: float, high_pct: float) -> bytes:
-    return _encode(stretch_to_8bit(read_camera_image(path), low_pct=low_pct, high_pct=high_pct))
+def _cached(cache_dir: Path, key: str, make: Any) -> bytes:
+    """The bytes cached under ``key`` in ``cache_dir``, made (and kept) on a miss."""
+    path = cache_dir / f"{hashlib.sha256(key.encode()).hexdigest()[:32]}.png"
+    if path.is_file():
+        return path.read_bytes()
+    content: bytes = make()
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    partial = path.with_suffix(f".{os.getpid()}.{threading.get_ident()}.part")
+    partial.write_bytes(content)
+    partial.replace(path)  # atomic: a reader never sees half a file
+    return content
 
 
-def display_png(path: str | Path, *, low_pct: float = 0.5, high_pct: float = 99.5) -> bytes:
-    """The 8-bit PNG of the image at ``path`` (cached by path and modification time).
+def _decoded(path: Path, max_pixels: int) -> npt.NDArray[Any]:
+    with _decode_slots:
+        return read_camera_image(path, max_pixels=max_pixels)
 
-    Raises :class:`kvres_core.errors.DatasetError` (or LabelError) when it cannot be read.
+
+def display_png(
+    path: str | Path,
+    *,
+    cache_dir: Path,
+    max_pixels: int,
+    max_side_px: int = 2048,
+    low_pct: float = 0.5,
+    high_pct: float = 99.5,
+) -> bytes:
+    """The 8-bit PNG of the image at ``path``, at most ``max_side_px`` on a side (cached).
+
+    Raises :class:`ImageTooLargeError` over ``max_pixels``, and
+    :class:`kvres_core.errors.DatasetError` (or LabelError) when it cannot be read.
     """
     p = Path(path)
     mtime = p.stat().st_mtime_ns if p.is_file() else 0
-    return _display_png_cached(str(p), mtime, float(low_pct), float(high_pct))
+    key = f"display|{p}|{mtime}|{max_side_px}|{low_pct}|{high_pct}"
+
+    def make() -> bytes:
+        image = _decoded(p, max_pixels)
+        scale = max_side_px / max(image.shape)
+        if scale < 1.0:
+            size = (max(1, round(image.shape[1] * scale)), max(1, round(image.shape[0] * scale)))
+            image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+        return _encode(stretch_to_8bit(image, low_pct=low_pct, high_pct=high_pct))
+
+    return _cached(cache_dir, key, make)
+
+
+def crop_png(
+    path: str | Path,
+    *,
+    cache_dir: Path,
+    max_pixels: int,
+    sample: float,
+    line: float,
+    half_px: int = 64,
+) -> bytes:
+    """A full-resolution crop of ``2 * half_px + 1`` pixels around (sample, line), stretched
+    on its own pixels, as a PNG (cached). The crop is cut at the image's edges."""
+    p = Path(path)
+    mtime = p.stat().st_mtime_ns if p.is_file() else 0
+    col, row = round(sample), round(line)
+    key = f"crop|{p}|{mtime}|{col}|{row}|{half_px}"
+
+    def make() -> bytes:
+        image = _decoded(p, max_pixels)
+        rows = slice(max(0, row - half_px), max(0, min(image.shape[0], row + half_px + 1)))
+        cols = slice(max(0, col - half_px), max(0, min(image.shape[1], col + half_px + 1)))
+        window = image[rows, cols]
+        if window.size == 0:
+            window = np.zeros((1, 1), dtype=image.dtype)
+        return _encode(stretch_to_8bit(window))
+
+    return _cached(cache_dir, key, make)
 
 
 def heatmap_png(values: npt.ArrayLike) -> bytes:

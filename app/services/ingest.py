@@ -75,9 +75,17 @@ def _problem(file: str, line: int | None, field: str | None, message: str) -> di
     return {"file": file, "line": line, "field": field, "message": message}
 
 
-def read_v1_folder(path: Path) -> dict[str, Any]:
-    """The ingest payload of a dataset folder in format v1 (raises DatasetError if unreadable)."""
-    ds: CoreDataset = read_dataset(path)
+def read_v1_folder(path: Path, *, max_image_pixels: int | None = None) -> dict[str, Any]:
+    """The ingest payload of a dataset folder in format v1 (raises DatasetError if unreadable).
+
+    A pose whose image is larger than the dataset's ``image_size`` or has more than
+    ``max_image_pixels`` pixels (default: the reader's limit) is left out with a problem.
+    """
+    ds: CoreDataset = (
+        read_dataset(path)
+        if max_image_pixels is None
+        else read_dataset(path, max_image_pixels=max_image_pixels)
+    )
     model_sets = []
     for name, ms in ds.model_sets.items():
         models = []
@@ -260,7 +268,7 @@ def read_folder(item: dict[str, Any]) -> dict[str, Any]:
     if not path.is_dir():
         raise DatasetError(f"{path}: not a folder")
     if (path / "dataset.json").is_file():
-        payload = read_v1_folder(path)
+        payload = read_v1_folder(path, max_image_pixels=item.get("max_image_pixels"))
     else:
         payload = read_pds_folder(path, name=item.get("name"))
     if item.get("name"):
@@ -380,7 +388,11 @@ def plan_ingest(session: Session, job: Job, context: JobContext) -> Plan:
     """One item, the folder; none when a previous attempt already stored it."""
     if job.result and "dataset_id" in job.result:
         return Plan(items=[], total=1, done=1)
-    item = {"path": job.params["path"], "name": job.params.get("name")}
+    item = {
+        "path": job.params["path"],
+        "name": job.params.get("name"),
+        "max_image_pixels": context.max_image_pixels,
+    }
     return Plan(items=[item], total=1, log=[f"reading {job.params['path']}"])
 
 
