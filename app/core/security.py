@@ -38,7 +38,7 @@ _hasher = PasswordHasher()
 #: Argon2 computations at once (each takes the hasher's memory, 64 MiB by default).
 HASH_SLOTS = 2
 _hash_slots = threading.BoundedSemaphore(HASH_SLOTS)
-_HASH_WAIT_S = 10.0
+_HASH_WAIT_S = 2.0
 
 
 class HashBusyError(RuntimeError):
