@@ -75,6 +75,8 @@ const KV = (() => {
     for (const [k, v] of Object.entries(attrs)) {
       if (v === null || v === undefined || v === false) continue;
       if (k === "class") node.className = v; else if (k === "text") node.textContent = v;
+      // Through the CSSOM: the Content-Security-Policy refuses style attributes.
+      else if (k === "style") node.style.cssText = v;
       else if (k.startsWith("on")) node.addEventListener(k.slice(2), v); else node.setAttribute(k, v);
     }
     for (const c of children) if (c !== null && c !== undefined) node.append(c instanceof Node ? c : document.createTextNode(String(c)));

@@ -62,6 +62,7 @@
   }
 
   function resultText(job) {
+    if (job.error && job.status === "succeeded") return `succeeded with ${job.failure_count} failures: ` + job.error.split("\n")[0];
     if (job.error) return job.error.split("\n")[0];
     const r = job.result || {};
     if (job.kind === "detect" && r.summary) return `${r.found}/${r.detections} found · median ${num(r.summary.median_mm)} mm`;
@@ -85,6 +86,7 @@
     if (job.status === "succeeded" && job.kind === "refit") links.push(el("a", { href: `/refit?job=${job.id}` }, "result"));
     if (job.status === "succeeded" && job.kind === "diagnose") links.push(el("a", { href: `/diagnosis?job=${job.id}` }, "findings"));
     if (job.status === "succeeded" && job.kind === "export") links.push(el("a", { href: "/export" }, "files"));
+    if (job.failure_count > 0) links.push(el("a", { href: `/api/v1/jobs/${job.id}/failures`, class: "job-failures" }, `${job.failure_count} failed`));
     if ((job.status === "queued" || job.status === "running") && !job.cancel_requested) {
       links.push(el("button", { type: "button", class: "small", onclick: async () => {
         try { await api(`/jobs/${job.id}/cancel`, { method: "POST" }); loadJobs(); } catch (error) { KV.showError(error); }

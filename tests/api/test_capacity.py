@@ -51,8 +51,10 @@ def test_burst_gets_503_with_retry_after_quickly_never_500(
                 json={"username": f"u{i}", "password": "wrong"},
                 headers={CSRF_HEADER: token},
             )
-            return response.status_code, time.monotonic() - started, response.headers.get(
-                "retry-after"
+            return (
+                response.status_code,
+                time.monotonic() - started,
+                response.headers.get("retry-after"),
             )
 
         with ThreadPoolExecutor(30) as pool:
