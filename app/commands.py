@@ -1,4 +1,5 @@
-"""The server-side ``kvres`` subcommands: ``serve``, ``demo``, ``db upgrade``, ``user add``.
+"""The server-side ``kvres`` subcommands: ``serve``, ``demo``, ``db upgrade``, ``user add``,
+``user logout``.
 
 ``app.cli`` parses the arguments and calls these; each returns the exit status.
 """
@@ -43,7 +44,11 @@ def add_arguments(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
     p.set_defaults(handler=cmd_db)
 
     p = sub.add_parser("user", help="manage reviewer accounts")
-    p.add_argument("action", choices=["add"], help="add: create an account")
+    p.add_argument(
+        "action",
+        choices=["add", "logout"],
+        help="add: create an account; logout: end every login of the account at once",
+    )
     p.add_argument("name", help="the username")
     p.add_argument("--role", choices=["reviewer", "admin"], default="reviewer")
     p.add_argument(
@@ -101,11 +106,31 @@ def _read_password(from_stdin: bool, stdin: TextIO) -> str:
     return first
 
 
+def _logout_everywhere(url: str, name: str) -> int:
+    from app.services.sessions import end_user_sessions
+    from app.services.users import get_user_by_name
+
+    engine = make_engine(url)
+    try:
+        with session_scope(make_session_factory(engine)) as session:
+            user = get_user_by_name(session=session, username=name)
+            if user is None:
+                sys.stderr.write(f"kvres user logout: no user {name!r}\n")
+                return 1
+            ended = end_user_sessions(session=session, user=user)
+    finally:
+        engine.dispose()
+    log.info("ended %d logins of %r", ended, name)
+    return 0
+
+
 def cmd_user(args: argparse.Namespace, *, stdin: TextIO | None = None) -> int:
     from app.services.users import create_user
 
     url = get_settings().resolved_database_url
     upgrade_database(url)
+    if args.action == "logout":
+        return _logout_everywhere(url, args.name)
     password = _read_password(args.password_stdin, stdin or sys.stdin)
     engine = make_engine(url)
     try:

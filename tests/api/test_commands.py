@@ -71,3 +71,23 @@ def test_settings_refuse_a_short_secret_key_in_every_mode() -> None:
     for environment in ("development", "production", "test"):
         with pytest.raises(ValidationError, match="KVRES_SECRET_KEY has 5 characters"):
             Settings(environment=environment, secret_key="short")
+
+
+def test_user_logout_ends_every_login_of_the_account(data_dir: Path) -> None:
+    from app.models import UserSession
+    from app.services.sessions import start_session
+
+    args = build_parser().parse_args(["user", "add", "ada", "--password-stdin"])
+    assert commands.cmd_user(args, stdin=io.StringIO("long enough\n")) == 0
+    engine = make_engine(f"sqlite:///{data_dir / 'kvres.sqlite3'}")
+    factory = make_session_factory(engine)
+    with factory() as session:
+        user = session.scalars(select(User)).one()
+        for _ in range(2):
+            start_session(session=session, user=user)
+        session.commit()
+    assert main(["user", "logout", "ada"]) == 0
+    with factory() as session:
+        assert list(session.scalars(select(UserSession))) == []
+    engine.dispose()
+    assert main(["user", "logout", "nobody"]) == 1
