@@ -10,7 +10,7 @@ SHARED ?= ../shared
 
 # The API tests that run a second time against PostgreSQL (a throw-away server, tests/pg_server.py).
 PG_TESTS := $(addsuffix .py,$(addprefix tests/api/test_,database datasets detections export jobs \
-  reviews runner queue pipeline demo))
+  reviews runner queue pipeline demo sessions capacity throttle))
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV) || { \

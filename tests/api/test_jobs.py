@@ -181,7 +181,8 @@ def test_poses_with_bad_data_are_counted_as_failures_and_listed(tmp_path: Path) 
 
 def test_reviewer_job_quota_is_enforced_and_set_by_admins(tmp_path: Path) -> None:
     settings = make_settings(tmp_path, pipeline=FAKE, run_jobs=False, max_active_jobs=2)
-    with TestClient(create_app(settings)) as admin, TestClient(admin.app) as rev:
+    with TestClient(create_app(settings)) as admin:
+        rev = TestClient(admin.app)  # a second browser; the app's lifespan already runs
         make_user(admin, "ada", role="admin")
         bea = make_user(admin, "bea")
         login(admin, "ada")

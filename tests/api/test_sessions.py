@@ -88,17 +88,17 @@ def test_cookie_saved_before_logout_no_longer_works(client: TestClient) -> None:
 
 def test_password_change_ends_other_sessions(client: TestClient, settings: Settings) -> None:
     make_user(client, "ada")
-    with TestClient(client.app) as other:
-        login(other, "ada")
-        login(client, "ada")
-        response = client.post(
-            "/api/v1/users/me/password",
-            json={"current_password": PASSWORD, "new_password": "a brand new password"},
-        )
-        assert response.status_code == 200, response.text
-        client.headers[CSRF_HEADER] = response.json()["csrf_token"]
-        assert client.get("/api/v1/users/me").status_code == 200
-        assert other.get("/api/v1/users/me").status_code == 401
+    other = TestClient(client.app)  # a second browser; the app's lifespan already runs
+    login(other, "ada")
+    login(client, "ada")
+    response = client.post(
+        "/api/v1/users/me/password",
+        json={"current_password": PASSWORD, "new_password": "a brand new password"},
+    )
+    assert response.status_code == 200, response.text
+    client.headers[CSRF_HEADER] = response.json()["csrf_token"]
+    assert client.get("/api/v1/users/me").status_code == 200
+    assert other.get("/api/v1/users/me").status_code == 401
 
 
 def test_password_change_needs_the_current_password(client: TestClient) -> None:
@@ -116,15 +116,15 @@ def test_password_change_needs_the_current_password(client: TestClient) -> None:
 def test_admin_logs_a_user_out_everywhere(client: TestClient) -> None:
     make_user(client, "ada", role="admin")
     bea = make_user(client, "bea")
-    with TestClient(client.app) as one, TestClient(client.app) as two:
-        login(one, "bea")
-        login(two, "bea")
-        login(client, "ada")
-        response = client.post(f"/api/v1/users/{bea.id}/logout-everywhere")
-        assert response.status_code == 200
-        assert response.json() == {"ended": 2}
-        assert one.get("/api/v1/users/me").status_code == 401
-        assert two.get("/api/v1/users/me").status_code == 401
+    one, two = TestClient(client.app), TestClient(client.app)
+    login(one, "bea")
+    login(two, "bea")
+    login(client, "ada")
+    response = client.post(f"/api/v1/users/{bea.id}/logout-everywhere")
+    assert response.status_code == 200
+    assert response.json() == {"ended": 2}
+    assert one.get("/api/v1/users/me").status_code == 401
+    assert two.get("/api/v1/users/me").status_code == 401
     assert client.get("/api/v1/users/me").status_code == 200
 
 
