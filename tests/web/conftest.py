@@ -212,7 +212,9 @@ def browser(browser_path: str) -> Iterator[Any]:
 
 @pytest.fixture
 def page(browser: Any) -> Iterator[Any]:
-    context = browser.new_context(viewport={"width": 1400, "height": 900})
+    # Playwright's string predicates (wait_for_function) are evaluated in the page, which the
+    # app's CSP (no 'unsafe-eval') refuses; tests/web/test_security_browser.py runs without this.
+    context = browser.new_context(viewport={"width": 1400, "height": 900}, bypass_csp=True)
     page = context.new_page()
     errors: list[str] = []
     page.on("pageerror", lambda e: errors.append(str(e)))

@@ -3,12 +3,30 @@ and a page cannot be framed."""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from typing import Any
+
+import pytest
 
 from tests.web.conftest import LiveServer, log_in
 
 
-def test_no_page_violates_the_content_security_policy(page: Any, live_server: LiveServer) -> None:
+@pytest.fixture
+def strict_page(browser: Any) -> Iterator[Any]:
+    """A page that obeys the app's Content-Security-Policy (the shared one bypasses it)."""
+    context = browser.new_context(viewport={"width": 1400, "height": 900})
+    page = context.new_page()
+    errors: list[str] = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    yield page
+    context.close()
+    assert errors == [], f"errors in the page's scripts: {errors}"
+
+
+def test_no_page_violates_the_content_security_policy(
+    strict_page: Any, live_server: LiveServer
+) -> None:
+    page = strict_page
     violations: list[str] = []
     page.on(
         "console",
@@ -21,6 +39,13 @@ def test_no_page_violates_the_content_security_policy(page: Any, live_server: Li
     for href in ["/", *hrefs]:
         page.goto(f"{live_server.url}{href}")
         page.wait_for_load_state("networkidle")
+    # The review page at work: a detection shown, its overlays hidden and shown again by key
+    # (no verdict: the live server is shared with the other browser tests).
+    page.goto(f"{live_server.url}/review")
+    page.wait_for_selector("#queue-list li")
+    page.keyboard.press("o")
+    page.keyboard.press("o")
+    page.wait_for_load_state("networkidle")
     assert violations == []
     page.goto(f"{live_server.url}/")
     page.wait_for_selector("#jobs-table .bar i")
@@ -28,8 +53,8 @@ def test_no_page_violates_the_content_security_policy(page: Any, live_server: Li
     assert width.endswith("%")  # the progress bar's width, set through the CSSOM
 
 
-def test_a_page_cannot_be_framed(page: Any, live_server: LiveServer) -> None:
-    response = page.goto(f"{live_server.url}/login")
+def test_a_page_cannot_be_framed(strict_page: Any, live_server: LiveServer) -> None:
+    response = strict_page.goto(f"{live_server.url}/login")
     headers = response.headers
     assert headers["x-frame-options"] == "DENY"
     assert "frame-ancestors 'none'" in headers["content-security-policy"]
