@@ -17,3 +17,15 @@ def square_or_die(item: tuple[int, str, int]) -> int:
             Path(marker).touch()
         os.kill(os.getpid(), signal.SIGKILL)
     return n * n
+
+
+def process_or_die(request: dict[str, object]) -> dict[str, object]:
+    """The fake detect pipeline, whose worker kills itself once on pose ``p1`` (the marker file
+    named by KVRES_TEST_DIE_MARKER says it already did)."""
+    marker = os.environ["KVRES_TEST_DIE_MARKER"]
+    if request["pose_key"] == "p1" and not os.path.exists(marker):
+        Path(marker).touch()
+        os.kill(os.getpid(), signal.SIGKILL)
+    from tests.api.fake_pipeline import process_pose
+
+    return process_pose(request)  # type: ignore[arg-type]

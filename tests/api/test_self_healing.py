@@ -24,6 +24,7 @@ from app.models import Job, JobFailure, JobLog, Rig
 from app.services.jobs import create_job
 from tests.api.conftest import make_settings
 from tests.api.dying_work import square_or_die
+from tests.factories import login, make_user, wait_for_job, write_v1_dataset
 
 
 def _plan(session: Session, job: Job, context: JobContext) -> Plan:
@@ -139,3 +140,42 @@ def test_health_reports_a_broken_pool(tmp_path: Path) -> None:
             assert (body["status"], body["job_pool_ok"]) == ("degraded", False)
     finally:
         pool.shutdown(wait=True)
+
+
+@pytest.mark.slow
+def test_server_detect_job_survives_a_killed_worker_and_later_jobs_run(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    marker = tmp_path / "died"
+    monkeypatch.setenv("KVRES_TEST_DIE_MARKER", str(marker))
+    settings = make_settings(
+        tmp_path, executor="process", workers=2, pipeline="tests.api.dying_work:process_or_die"
+    )
+    with TestClient(create_app(settings)) as client:
+        make_user(client, "ada", role="admin")
+        login(client, "ada")
+        job = _ingest(client, write_v1_dataset(tmp_path / "ds", poses=4))
+        dataset = client.get(f"/api/v1/datasets/{job['result']['dataset_id']}").json()
+        body = {"model_set_id": dataset["model_set_ids"][0]}
+        detect = client.post(f"/api/v1/datasets/{dataset['id']}/detect", json=body).json()
+        done = wait_for_job(client, detect["id"], timeout_s=180)
+        assert marker.exists()  # a worker really was killed
+        assert (done["status"], done["progress_done"], done["failure_count"]) == (
+            "succeeded",
+            4,
+            0,
+        )
+        health = client.get("/api/v1/health").json()
+        assert (health["status"], health["job_pool_ok"], health["job_pool_restarts"]) == (
+            "ok",
+            True,
+            1,
+        )
+        again = _ingest(client, write_v1_dataset(tmp_path / "ds2", poses=1, name="second"))
+        assert again["status"] == "succeeded"
+
+
+def _ingest(client: TestClient, folder: Path) -> dict[str, Any]:
+    response = client.post("/api/v1/datasets/ingest", json={"path": str(folder)})
+    assert response.status_code == 202, response.text
+    return wait_for_job(client, response.json()["id"], timeout_s=180)
