@@ -31,6 +31,7 @@ import numpy.typing as npt
 
 from kvres_core.dataset import png_size
 from kvres_core.dataset import read_image as read_png
+from kvres_core.pds import load_label
 from kvres_core.pds import read_image as read_pds
 
 __all__ = [
@@ -63,11 +64,16 @@ _NAN_BGR = (48, 48, 48)
 def read_camera_image(path: str | Path, *, max_pixels: int | None = None) -> npt.NDArray[Any]:
     """A pose image as a (lines, samples) array: a PNG, or a PDS3 product (.IMG / .LBL).
 
-    With ``max_pixels``, a PNG with more pixels raises :class:`ImageTooLargeError` from its
-    header, before anything is decoded.
+    With ``max_pixels``, an image with more pixels raises :class:`ImageTooLargeError` from its
+    header (a PNG's IHDR, a PDS label's LINES x LINE_SAMPLES), before anything is decoded.
     """
     text = str(path)
     if text.lower().endswith((".img", ".lbl")):
+        if max_pixels is not None:
+            image = load_label(text).get("IMAGE") or {}
+            pixels = int(image.get("LINES", 0)) * int(image.get("LINE_SAMPLES", 0))
+            if pixels > max_pixels:
+                raise ImageTooLargeError(pixels, max_pixels)
         return np.asarray(read_pds(text))
     if max_pixels is not None and text.lower().endswith(".png") and Path(text).is_file():
         width, height = png_size(text)

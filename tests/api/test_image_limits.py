@@ -7,13 +7,16 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import update
 
 from app.main import create_app
 from app.models import Pose
+from app.services.images import ImageTooLargeError, display_png
 from kvres_core.dataset import write_image
 from tests.api.conftest import make_settings
+from tests.conftest import require_reference
 from tests.factories import ingest, login, make_user, sessions, write_v1_dataset
 
 
@@ -99,3 +102,10 @@ def test_crop_is_full_resolution_around_the_point(client: TestClient, tmp_path: 
         params={"sample": 2, "line": 1020, "half_px": 8},
     )
     assert _decode(edge.content).shape == (1024 - 1012, 2 + 8 + 1)  # lines 1012-1023, samples 0-10
+
+
+def test_a_pds_product_over_the_pixel_limit_is_refused_from_its_label(tmp_path: Path) -> None:
+    product = sorted((require_reference() / "mer_edr").glob("*.IMG"))[0]
+    with pytest.raises(ImageTooLargeError, match="1048576 pixels, over the limit of 1000"):
+        display_png(product, cache_dir=tmp_path, max_pixels=1000)
+    assert _decode(display_png(product, cache_dir=tmp_path, max_pixels=2_000_000)).ndim == 2
