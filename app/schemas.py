@@ -3,24 +3,43 @@
 from __future__ import annotations
 
 import datetime as dt
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, RootModel
+
+#: The largest id or count the database stores (a signed 64-bit integer).
+MAX_INT = 2**63 - 1
+#: Letters, digits and ``. _ @ -``, starting with a letter or digit, 1-64 characters.
+USERNAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._@-]{0,63}$"
+
+
+def _as_utc(value: dt.datetime) -> dt.datetime:
+    # SQLite gives back naive datetimes; every stored time is UTC.
+    return value if value.tzinfo is not None else value.replace(tzinfo=dt.UTC)
+
+
+#: A timestamp, always sent with its time zone (UTC).
+UtcDatetime = Annotated[dt.datetime, AfterValidator(_as_utc)]
 
 __all__ = [
+    "ERROR_RESPONSES",
     "CameraModelOut",
     "DatasetDetailOut",
     "DatasetOut",
     "DetectIn",
     "DetectionOut",
+    "ErrorOrValidationOut",
+    "ErrorOut",
     "ExportIn",
     "HealthOut",
     "IngestIn",
+    "JobFailureOut",
     "JobLogOut",
     "JobOut",
     "LoginIn",
     "ModelSetDetailOut",
     "ModelSetOut",
+    "PasswordIn",
     "PoseOut",
     "ResidualOut",
     "ReviewEventOut",
@@ -30,6 +49,7 @@ __all__ = [
     "SessionOut",
     "UserIn",
     "UserOut",
+    "UserPatch",
 ]
 
 
@@ -37,28 +57,74 @@ class _Orm(BaseModel):
     model_config = ConfigDict(from_attributes=True)
 
 
+class ErrorOut(BaseModel):
+    """An expected failure: the message and its code (app.core.errors)."""
+
+    detail: str
+    code: str | None = None
+
+
+class ValidationErrorOut(BaseModel):
+    """A request that does not match the schema: one entry per wrong field."""
+
+    detail: list[dict[str, Any]]
+
+
+class ErrorOrValidationOut(RootModel[ErrorOut | ValidationErrorOut]):
+    """A 422: a request that does not match the schema, or a value the service refused."""
+
+
+#: The error answers any API operation may give, for the OpenAPI schema.
+ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
+    400: {"model": ErrorOut, "description": "a body that cannot be parsed"},
+    401: {"model": ErrorOut, "description": "not logged in"},
+    403: {"model": ErrorOut, "description": "no CSRF token, or not allowed"},
+    404: {"model": ErrorOut, "description": "not found"},
+    409: {"model": ErrorOut, "description": "conflicts with the current state"},
+    422: {"model": ErrorOrValidationOut, "description": "invalid request"},
+    429: {"model": ErrorOut, "description": "too many attempts or jobs; see Retry-After"},
+    503: {"model": ErrorOut, "description": "busy; see Retry-After"},
+}
+
+
 class HealthOut(BaseModel):
-    status: Literal["ok"]
+    """``degraded`` when the job runner is stopped or its pool of workers is broken."""
+
+    status: Literal["ok", "degraded"]
     database: Literal["ok"]
     version: str
     job_runner: bool
+    job_pool_ok: bool
+    job_pool_restarts: int
 
 
 class LoginIn(BaseModel):
-    username: str
-    password: str
+    username: str = Field(max_length=256)
+    password: str = Field(max_length=1024)
 
 
 class UserIn(BaseModel):
-    username: str = Field(min_length=1, max_length=64)
-    password: str = Field(min_length=8)
+    username: str = Field(pattern=USERNAME_PATTERN, description="letters, digits, '._@-'")
+    password: str = Field(min_length=8, max_length=1024)
     role: Literal["reviewer", "lead", "admin"] = "reviewer"
+
+
+class PasswordIn(BaseModel):
+    current_password: str = Field(max_length=1024)
+    new_password: str = Field(min_length=8, max_length=1024)
+
+
+class UserPatch(BaseModel):
+    max_active_jobs: int | None = Field(
+        ge=0, le=10_000, description="jobs queued or running at once (null: server default)"
+    )
 
 
 class UserOut(_Orm):
     id: int
     username: str
     role: str
+    max_active_jobs: int | None = None
 
 
 class RoleIn(BaseModel):
@@ -93,7 +159,7 @@ class ModelSetOut(_Orm):
     name: str
     version: int
     provenance: str
-    created_at: dt.datetime
+    created_at: UtcDatetime
 
 
 class ModelSetDetailOut(ModelSetOut):
@@ -112,7 +178,7 @@ class DatasetOut(_Orm):
     image_width: int
     image_height: int
     fiducials: list[dict[str, Any]]
-    created_at: dt.datetime
+    created_at: UtcDatetime
 
 
 class DatasetDetailOut(DatasetOut):
@@ -167,8 +233,8 @@ class ReviewOut(_Orm):
     verdict: str
     comment: str
     version: int
-    created_at: dt.datetime
-    updated_at: dt.datetime
+    created_at: UtcDatetime
+    updated_at: UtcDatetime
     carried_from_detection_id: int | None = Field(
         default=None, description="set when the verdict was carried over from that detection"
     )
@@ -182,7 +248,7 @@ class ReviewEventOut(_Orm):
     version: int
     verdict: str
     comment: str
-    created_at: dt.datetime
+    created_at: UtcDatetime
     kind: Literal["verdict", "withdrawn"] = Field(
         default="verdict", description="'withdrawn': the reviewer withdrew this first verdict"
     )
@@ -263,11 +329,11 @@ class IngestIn(BaseModel):
 
 
 class DetectIn(BaseModel):
-    model_set_id: int
+    model_set_id: int = Field(ge=1, le=MAX_INT)
 
 
 class ExportIn(BaseModel):
-    model_set_id: int
+    model_set_id: int = Field(ge=1, le=MAX_INT)
 
 
 class JobOut(_Orm):
@@ -280,16 +346,17 @@ class JobOut(_Orm):
     result: dict[str, Any] | None
     error: str | None
     attempts: int
+    failure_count: int = Field(description="items that failed (a job may succeed with some)")
     cancel_requested: bool
     created_by_id: int | None
-    created_at: dt.datetime
-    started_at: dt.datetime | None
-    finished_at: dt.datetime | None
+    created_at: UtcDatetime
+    started_at: UtcDatetime | None
+    finished_at: UtcDatetime | None
 
 
 class JobLogOut(_Orm):
     id: int
-    at: dt.datetime
+    at: UtcDatetime
     level: str
     message: str
 
@@ -322,13 +389,13 @@ class AdjudicationOut(_Orm):
     reason: str
     active: bool
     carried_from_detection_id: int | None
-    created_at: dt.datetime
-    reopened_at: dt.datetime | None
+    created_at: UtcDatetime
+    reopened_at: UtcDatetime | None
 
 
 class AuditEventOut(_Orm):
     id: int
-    at: dt.datetime
+    at: UtcDatetime
     user_id: int | None
     username: str
     action: str
@@ -343,3 +410,9 @@ class AdjudicationItemOut(BaseModel):
     detection: DetectionOut
     history: list[ReviewEventOut]
     adjudications: list[AdjudicationOut]
+
+
+class JobFailureOut(_Orm):
+    item: str
+    reason: str
+    created_at: UtcDatetime

@@ -42,7 +42,9 @@ ERRORS: dict[str, ErrorSpec] = {
         409, "job {id} is {status}, only queued or running jobs can be cancelled"
     ),
     "job_not_retryable": ErrorSpec(
-        409, "job {id} is {status}, only failed or cancelled jobs can be retried"
+        409,
+        "job {id} is {status}, only failed or cancelled jobs (or ones with failed items) can be "
+        "retried",
     ),
     "image_unreadable": ErrorSpec(422, "the {side} image of pose {id} cannot be read: {reason}"),
     "bad_metric_range": ErrorSpec(422, "{reason}"),
@@ -65,6 +67,20 @@ ERRORS: dict[str, ErrorSpec] = {
     ),
     "bad_policy": ErrorSpec(422, "{reason}"),
     "bad_adjudication": ErrorSpec(422, "{reason}"),
+    "bad_input": ErrorSpec(422, "{reason}"),
+    "login_throttled": ErrorSpec(
+        429, "too many failed logins for this {what}; try again in {retry_after_s} s"
+    ),
+    "bad_password": ErrorSpec(403, "the current password is wrong"),
+    "server_busy": ErrorSpec(503, "the server is busy; try again in {retry_after_s} s"),
+    "job_quota": ErrorSpec(
+        429,
+        "{username!r} already has {active} jobs queued or running, the limit is {limit}; "
+        "wait for one to finish",
+    ),
+    "image_too_large": ErrorSpec(
+        422, "the {side} image of pose {id} has {pixels} pixels, over the limit of {limit}"
+    ),
 }
 
 
@@ -76,6 +92,7 @@ class AppError(Exception):
         self.code = code
         self.status = spec.status
         self.detail = spec.message.format(**args)
+        self.retry_after_s: int | None = args.get("retry_after_s")
         super().__init__(self.detail)
 
 
@@ -83,7 +100,9 @@ async def app_error_handler(request: Request, exc: Exception) -> JSONResponse:
     """Render an :class:`AppError` as ``{"detail", "code"}`` with its status."""
     if not isinstance(exc, AppError):  # pragma: no cover - registered for AppError only
         raise exc
-    headers = {"WWW-Authenticate": "Session"} if exc.status == 401 else None
+    headers = {"WWW-Authenticate": "Session"} if exc.status == 401 else {}
+    if exc.retry_after_s is not None:
+        headers["Retry-After"] = str(exc.retry_after_s)
     return JSONResponse(
         {"detail": exc.detail, "code": exc.code}, status_code=exc.status, headers=headers
     )

@@ -203,4 +203,3 @@ def withdrawals_of(*, session: Session, detection: Detection) -> list[ReviewWith
             .order_by(ReviewWithdrawal.id)
         )
     )
-

@@ -63,16 +63,31 @@ def test_user_add_short_password_is_refused(
     assert "password must have at least 8 characters" in capsys.readouterr().err
 
 
-def test_settings_refuse_default_secret_outside_development(
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
+def test_settings_refuse_a_short_secret_key_in_every_mode() -> None:
     from pydantic import ValidationError
 
     from app.core.config import Settings
 
-    monkeypatch.delenv("KVRES_SECRET_KEY", raising=False)
-    with pytest.raises(ValidationError, match="KVRES_SECRET_KEY is the development default"):
-        Settings(environment="production")
-    with pytest.raises(ValidationError, match="KVRES_SECRET_KEY has 5 characters"):
-        Settings(environment="production", secret_key="short")
-    assert Settings(environment="development").secret_key
+    for environment in ("development", "production", "test"):
+        with pytest.raises(ValidationError, match="KVRES_SECRET_KEY has 5 characters"):
+            Settings(environment=environment, secret_key="short")
+
+
+def test_user_logout_ends_every_login_of_the_account(data_dir: Path) -> None:
+    from app.models import UserSession
+    from app.services.sessions import start_session
+
+    args = build_parser().parse_args(["user", "add", "ada", "--password-stdin"])
+    assert commands.cmd_user(args, stdin=io.StringIO("long enough\n")) == 0
+    engine = make_engine(f"sqlite:///{data_dir / 'kvres.sqlite3'}")
+    factory = make_session_factory(engine)
+    with factory() as session:
+        user = session.scalars(select(User)).one()
+        for _ in range(2):
+            start_session(session=session, user=user)
+        session.commit()
+    assert main(["user", "logout", "ada"]) == 0
+    with factory() as session:
+        assert list(session.scalars(select(UserSession))) == []
+    engine.dispose()
+    assert main(["user", "logout", "nobody"]) == 1

@@ -2,9 +2,18 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, status
+from typing import Annotated
 
-from app.api.deps import CurrentUser, DatasetDep, DetectionDep, LeadUser, SessionDep
+from fastapi import APIRouter, Query, status
+
+from app.api.deps import (
+    CurrentUser,
+    DatasetDep,
+    DetectionDep,
+    LeadUser,
+    OptionalIdQuery,
+    SessionDep,
+)
 from app.core.errors import AppError
 from app.models import Adjudication
 from app.schemas import (
@@ -67,9 +76,9 @@ def write_policy(
 def read_adjudication_queue(
     session: SessionDep,
     lead: LeadUser,
-    dataset_id: int | None = None,
-    model_set_id: int | None = None,
-    limit: int = 200,
+    dataset_id: OptionalIdQuery = None,
+    model_set_id: OptionalIdQuery = None,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 200,
 ) -> list[AdjudicationItemOut]:
     """The lead's queue: disputed, then unsure detections, with every verdict and history."""
     found = adjudication_queue(session=session, dataset_id=dataset_id, model_set_id=model_set_id)
@@ -84,7 +93,7 @@ def read_adjudication_queue(
                 _adjudication_out(a) for a in adjudications_of(session=session, detection=d)
             ],
         )
-        for d in found[: min(limit, 1000)]
+        for d in found[:limit]
     ]
 
 
@@ -125,7 +134,10 @@ def read_detection_audit(
 
 @router.get("/datasets/{dataset_id}/audit")
 def read_dataset_audit(
-    session: SessionDep, user: CurrentUser, dataset: DatasetDep, limit: int = 1000
+    session: SessionDep,
+    user: CurrentUser,
+    dataset: DatasetDep,
+    limit: Annotated[int, Query(ge=1, le=10_000)] = 1000,
 ) -> list[AuditEventOut]:
     """The dataset's curation history: verdicts, adjudications, policy, exports, refits."""
     events = audit_history(session=session, user=user, dataset_id=dataset.id, limit=limit)

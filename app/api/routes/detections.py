@@ -7,7 +7,16 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, Depends, Query, Response
 from pydantic import BaseModel
 
-from app.api.deps import CurrentUser, DetectionDep, SessionDep, SettingsDep
+from app.api.deps import (
+    CountQuery,
+    CurrentUser,
+    DetectionDep,
+    IdQuery,
+    OptionalIdQuery,
+    OptionalSolQuery,
+    SessionDep,
+    SettingsDep,
+)
 from app.core.errors import AppError
 from app.schemas import DetectionOut
 from app.services.detections import (
@@ -35,14 +44,14 @@ class QueuePositionOut(BaseModel):
 
 def queue_filter(
     user: CurrentUser,
-    dataset_id: int | None = None,
-    model_set_id: int | None = None,
-    pose_id: int | None = None,
-    rig_id: int | None = None,
+    dataset_id: OptionalIdQuery = None,
+    model_set_id: OptionalIdQuery = None,
+    pose_id: OptionalIdQuery = None,
+    rig_id: OptionalIdQuery = None,
     data_set: str | None = None,
     resolution: str | None = None,
-    sol_min: int | None = None,
-    sol_max: int | None = None,
+    sol_min: OptionalSolQuery = None,
+    sol_max: OptionalSolQuery = None,
     residual_min_mm: float | None = None,
     residual_max_mm: float | None = None,
     metric: Annotated[
@@ -90,7 +99,7 @@ def read_detections(
     user: CurrentUser,
     filters: QueueFilterDep,
     response: Response,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: CountQuery = 0,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
 ) -> list[DetectionOut]:
     """Detections, most suspect first; ``queue=true`` keeps those that need the user's verdict
@@ -105,7 +114,7 @@ def read_detections(
 
 @router.get("/position")
 def read_queue_position(
-    session: SessionDep, filters: QueueFilterDep, detection_id: int
+    session: SessionDep, filters: QueueFilterDep, detection_id: IdQuery
 ) -> QueuePositionOut:
     """The detection's place in the queue of these filters (-1: not in it)."""
     index, total = queue_position(session=session, filters=filters, detection_id=detection_id)
