@@ -282,3 +282,15 @@ def write_browser_dataset(
         poses=rows,
         measurements=measurements,
     )
+
+
+def review_every_detection(client: TestClient, dataset_id: int, *, lead: str = "lead") -> None:
+    """Set the dataset's policy to 'review every detection' as a new lead, then log out."""
+    make_user(client, lead, role="lead")
+    login(client, lead)
+    response = client.put(
+        f"/api/v1/datasets/{dataset_id}/review-policy",
+        json={"required_verdicts": 2, "review_all": True},
+    )
+    assert response.status_code == 200, response.text
+    client.post("/api/v1/logout")

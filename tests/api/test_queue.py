@@ -4,7 +4,13 @@ from fastapi.testclient import TestClient
 
 from app.models import Detection
 from app.services.detections import MetricRange, acceptance_margin, shipped_rule
-from tests.factories import add_detection_rows, login, make_user, sessions
+from tests.factories import (
+    add_detection_rows,
+    login,
+    make_user,
+    review_every_detection,
+    sessions,
+)
 
 
 def _set_metrics(client: TestClient, detection_id: int, **metrics: float) -> None:
@@ -30,18 +36,6 @@ def test_acceptance_margin_is_the_worst_relative_threshold_distance() -> None:
     assert acceptance_margin({"acceptance_margin": -0.3}, rule) == -0.3
 
 
-def _review_all(client: TestClient, dataset_id: int) -> None:
-    """Set the dataset's policy to 'review every detection' as a lead, then log out."""
-    make_user(client, "lead", role="lead")
-    login(client, "lead")
-    response = client.put(
-        f"/api/v1/datasets/{dataset_id}/review-policy",
-        json={"required_verdicts": 2, "review_all": True},
-    )
-    assert response.status_code == 200, response.text
-    client.post("/api/v1/logout")
-
-
 def test_queue_orders_over_spec_then_near_boundary_then_far_rejections(client: TestClient) -> None:
     rows = add_detection_rows(client, poses=4, residual_mm=(2.0, 3.0, 12.0, 4.0))
     ids = rows["detection_ids"]  # auto verdicts: accepted, rejected, accepted, rejected
@@ -55,7 +49,7 @@ def test_queue_orders_over_spec_then_near_boundary_then_far_rejections(client: T
     queue = client.get("/api/v1/detections", params={"queue": True}).json()
     # The default policy asks for review of what is over spec or rejected near the boundary.
     assert [d["id"] for d in queue] == [ids[2], ids[3]]
-    _review_all(client, rows["dataset_id"])
+    review_every_detection(client, rows["dataset_id"])
     login(client, "rev")
     queue = client.get("/api/v1/detections", params={"queue": True}).json()
     assert [d["id"] for d in queue] == [ids[2], ids[3], ids[1], ids[0]]

@@ -7,11 +7,18 @@ from fastapi.testclient import TestClient
 
 from app.models import Detection
 from app.services.detections import shipped_rule
-from tests.factories import add_detection_rows, login, make_user, sessions
+from tests.factories import (
+    add_detection_rows,
+    login,
+    make_user,
+    review_every_detection,
+    sessions,
+)
 
 
 def test_queue_pages_cover_the_whole_queue_with_its_total(client: TestClient) -> None:
     rows = add_detection_rows(client, poses=7, residual_mm=(12.0, 4.0, 2.0, 15.0))
+    review_every_detection(client, rows["dataset_id"])
     make_user(client, "rev")
     login(client, "rev")
     whole = client.get("/api/v1/detections", params={"queue": True}).json()
