@@ -1,0 +1,679 @@
+"""Which way a ring plate faces, measured from its rings in both images.
+
+A plate's rings are circles: how each is foreshortened, and how perspective makes its near
+side larger, says which way its face points. :func:`measure_plate_normal` refines the plate's
+centre (3 unknowns) and the two tilt angles of its normal about the starting normal (2
+unknowns) so that the projected rings fall on the rings' edges in both images, through the
+camera models as they are (no rectification):
+
+1. project each ring with the current plate pose (KVRes eq. 1) and take, at every point, the
+   normal of the projected curve, pointing outwards;
+2. locate the ring's edge along that normal: the largest directed step across it, signed by
+   the ring's polarity (KVRes eq. 3's score of one point, ``edge_offset_px`` either side), on a
+   0.05 px grid refined by a parabola;
+3. minimise the point-to-tangent distances ``n_k . (p_k(x) - e_k)`` over both images by robust
+   least squares (``scipy.optimize.least_squares``, soft-L1 loss), then locate the edges again
+   where the rings now project, until the normal settles.
+
+This is the paper's sub-pixel step carried from the plate's position to its facing direction.
+Over the directed-edge score itself maximised in the tilt angles (``method="score"``, kept for
+comparison), the least-squares form gives the standard error from the residuals, and its robust
+loss lets a glint's or a cable's few points go; ``benchmarks/bench_orientation.py`` measures
+both against OpenCV ellipse fits (:func:`kvres_core.ellipse_normal.ellipse_normal`).
+
+Standard error: ``C = s^2 f (J^T J)^-1`` over the inlying points, with s^2 the residual
+variance and f = (1 + rho) / (1 - rho) for the lag-1 correlation rho of neighbouring residuals
+along a ring (neighbouring edge points share pixels). The tilt's standard error is its 2 x 2
+block; azimuth and elevation errors follow by the chain rule.
+
+Observability: near face-on the foreshortening changes with the square of the tilt, so the
+linearised error says little; a measurement is flagged not observable when the plate is seen
+within ``min_view_angle_deg`` of face-on (the mean of its two view angles), when its outer
+ring is smaller than ``min_radius_px`` in either image, or when the tilt's standard error
+exceeds ``max_stderr_deg``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+from scipy import ndimage, optimize
+
+from kvres_core._checks import as_float_array
+from kvres_core.fiducials import Fiducial, plane_basis
+from kvres_core.orientation import azimuth_elevation
+from kvres_core.template import CameraLike
+from kvres_core.transforms import matrix_from_rotvec
+
+__all__ = [
+    "DEFAULT_MAX_STDERR_DEG",
+    "DEFAULT_MIN_RADIUS_PX",
+    "DEFAULT_MIN_VIEW_ANGLE_DEG",
+    "PlateNormal",
+    "measure_plate_normal",
+]
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+DEFAULT_MIN_VIEW_ANGLE_DEG = 10.0
+"""Below this view angle in both images the plate is too face-on for its tilt to be read."""
+
+DEFAULT_MIN_RADIUS_PX = 4.0
+"""An outer ring projecting smaller than this (either image) is too small to read a tilt from."""
+
+DEFAULT_MAX_STDERR_DEG = 2.5
+"""Tilts less certain than this (half the IDD's 5-degree specification) are not observable."""
+
+_N_PARAMS = 5
+_MM = 1e-3
+
+
+@dataclass(frozen=True, eq=False)
+class PlateNormal:
+    """A plate's measured face normal (rover frame) with its uncertainty.
+
+    Attributes
+    ----------
+    fiducial_name : str
+    ok : bool
+        A normal was measured; else ``reason`` says why not.
+    reason : str
+    observable : bool
+        ``ok`` and the tilt is observable (see the module notes); else ``observability`` says
+        why not.
+    observability : str
+    normal_in_rover : (3,) ndarray
+        Unit normal of the face (NaN when not ``ok``).
+    centre_in_rover : (3,) ndarray
+        The refined plate centre, metres.
+    covariance_rad2 : (2, 2) ndarray
+        Covariance of the normal's tilt about ``tangent_basis`` (rad^2).
+    tangent_basis : (2, 3) ndarray
+        Two unit vectors perpendicular to the normal; a tilt (a, b) moves the normal by
+        ``a t0 + b t1`` to first order.
+    stderr_rad : float
+        ``sqrt(trace(C) / 2)``: the standard error of one tilt component.
+    azimuth_stderr_rad, elevation_stderr_rad : float
+        Standard errors of the normal's azimuth and elevation
+        (:func:`kvres_core.orientation.azimuth_elevation`).
+    view_angle_rad : (2,) ndarray
+        Angle between the normal and the line of sight of each camera.
+    radius_px : (2,) ndarray
+        Mean projected radius of the outer ring in each image.
+    rms_px : float
+        RMS distance of the inlying edge points from the fitted rings.
+    n_points, n_inliers : int
+        Edge points located in both images, and those kept.
+    rounds : int
+        Edge locations made.
+    """
+
+    fiducial_name: str
+    ok: bool
+    reason: str
+    observable: bool
+    observability: str
+    normal_in_rover: FloatArray
+    centre_in_rover: FloatArray
+    covariance_rad2: FloatArray
+    tangent_basis: FloatArray
+    stderr_rad: float
+    azimuth_stderr_rad: float
+    elevation_stderr_rad: float
+    view_angle_rad: FloatArray
+    radius_px: FloatArray
+    rms_px: float
+    n_points: int
+    n_inliers: int
+    rounds: int
+
+
+@dataclass(frozen=True)
+class _Rings:
+    """The plate's ring points in its own plane: offsets (M, 2) in metres, with per point the
+    ring index and polarity, plus the index of the outer ring."""
+
+    offsets_m: FloatArray
+    ring_index: npt.NDArray[np.int64]
+    polarity: FloatArray
+    outer: int
+
+
+@dataclass(frozen=True)
+class _Edges:
+    """Edge points located in one image: the projected points, their outward normals, the
+    found edges, and which were found."""
+
+    uv: FloatArray
+    normal: FloatArray
+    edge_uv: FloatArray
+    valid: BoolArray
+
+
+def _failed(name: str, reason: str) -> PlateNormal:
+    nan3, nan2 = np.full(3, np.nan), np.full(2, np.nan)
+    return PlateNormal(
+        fiducial_name=name,
+        ok=False,
+        reason=reason,
+        observable=False,
+        observability=reason,
+        normal_in_rover=nan3,
+        centre_in_rover=nan3.copy(),
+        covariance_rad2=np.full((2, 2), np.nan),
+        tangent_basis=np.full((2, 3), np.nan),
+        stderr_rad=math.nan,
+        azimuth_stderr_rad=math.nan,
+        elevation_stderr_rad=math.nan,
+        view_angle_rad=nan2,
+        radius_px=nan2.copy(),
+        rms_px=math.nan,
+        n_points=0,
+        n_inliers=0,
+        rounds=0,
+    )
+
+
+def _ring_layout(fiducial: Fiducial, points_per_ring: Sequence[int]) -> _Rings:
+    parts, index, polarity = [], [], []
+    for j, (ring, n) in enumerate(zip(fiducial.rings, points_per_ring, strict=True)):
+        t = 2.0 * np.pi * np.arange(n) / n
+        parts.append(ring.radius_m * np.stack([np.cos(t), np.sin(t)], axis=1))
+        index.append(np.full(n, j, dtype=np.int64))
+        polarity.append(np.full(n, float(ring.polarity)))
+    outer = int(np.argmax([ring.radius_m for ring in fiducial.rings]))
+    return _Rings(np.concatenate(parts), np.concatenate(index), np.concatenate(polarity), outer)
+
+
+def _plate_points(
+    rings: _Rings, centre: FloatArray, rotation: FloatArray, basis: FloatArray
+) -> FloatArray:
+    """Ring points in the rover frame: centre + R (x u + y v), (u, v) the starting plane."""
+    in_plane = rings.offsets_m @ basis
+    return np.asarray(centre + in_plane @ rotation.T, dtype=np.float64)
+
+
+def _pose(
+    x: FloatArray, centre0: FloatArray, tilt_basis: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Centre and rotation of the parameter vector (dx, dy, dz in mm; tilt a, b in rad)."""
+    rotation = matrix_from_rotvec(x[3] * tilt_basis[0] + x[4] * tilt_basis[1])
+    return centre0 + _MM * x[:3], np.asarray(rotation, dtype=np.float64)
+
+
+def _project(camera: CameraLike, points: FloatArray) -> FloatArray:
+    with np.errstate(invalid="ignore", divide="ignore"):
+        uv, _ = camera.project(points)
+    return np.asarray(uv, dtype=np.float64)
+
+
+def _outward_normals(uv: FloatArray, rings: _Rings, centre_uv: FloatArray) -> FloatArray:
+    """Unit normals of the projected ring curves, pointing away from the centre."""
+    normals = np.zeros_like(uv)
+    for j in np.unique(rings.ring_index):
+        rows = np.flatnonzero(rings.ring_index == j)
+        ring = uv[rows]
+        tangent = np.roll(ring, -1, axis=0) - np.roll(ring, 1, axis=0)
+        normal = np.stack([tangent[:, 1], -tangent[:, 0]], axis=1)
+        normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+        flip = np.sum(normal * (ring - centre_uv), axis=1) < 0.0
+        normal[flip] *= -1.0
+        normals[rows] = normal
+    return normals
+
+
+def _locate_edges(
+    image: FloatArray,
+    uv: FloatArray,
+    normal: FloatArray,
+    polarity: FloatArray,
+    *,
+    half_width_px: float,
+    edge_offset_px: float,
+    step_px: float = 0.05,
+) -> tuple[FloatArray, BoolArray]:
+    """Signed offset along ``normal`` of each point's edge, and whether one was found.
+
+    The step ``-polarity (I(s + e) - I(s - e))`` (bright inside for polarity +1) is sampled
+    for s in [-half_width_px, half_width_px] and its peak refined by a parabola; a peak on
+    the grid's end or not positive is no edge.
+    """
+    s = np.arange(-half_width_px, half_width_px + 0.5 * step_px, step_px)
+    along = s[None, :, None] * normal[:, None, :]
+    outside = uv[:, None, :] + along + edge_offset_px * normal[:, None, :]
+    inside = uv[:, None, :] + along - edge_offset_px * normal[:, None, :]
+    both = np.concatenate([outside, inside], axis=1)
+    coords = np.stack([both[..., 1].ravel(), both[..., 0].ravel()])
+    values = ndimage.map_coordinates(image, coords, order=1, mode="nearest").reshape(
+        uv.shape[0], 2, s.size
+    )
+    step = -polarity[:, None] * (values[:, 0] - values[:, 1])
+    best = np.argmax(step, axis=1)
+    rows = np.arange(uv.shape[0])
+    peak = step[rows, best]
+    valid = (best > 0) & (best < s.size - 1) & (peak > 0.0)
+    lo = step[rows, np.clip(best - 1, 0, s.size - 1)]
+    hi = step[rows, np.clip(best + 1, 0, s.size - 1)]
+    curvature = lo - 2.0 * peak + hi
+    with np.errstate(invalid="ignore", divide="ignore"):
+        shift = np.where(curvature < 0.0, 0.5 * (lo - hi) / curvature, 0.0)
+    offset = s[best] + np.clip(shift, -1.0, 1.0) * step_px
+    strong = peak >= 0.25 * np.median(peak[valid]) if np.any(valid) else valid
+    return np.asarray(offset, dtype=np.float64), valid & strong
+
+
+def _view_angle(camera: CameraLike, centre: FloatArray, normal: FloatArray) -> float:
+    uv = _project(camera, centre)
+    if not np.all(np.isfinite(uv)):
+        return math.nan
+    origin, _ = camera.unproject(uv)
+    to_camera = np.asarray(origin, dtype=np.float64) - centre
+    cos_angle = float(np.dot(to_camera, normal) / np.linalg.norm(to_camera))
+    return math.acos(min(1.0, max(-1.0, cos_angle)))
+
+
+def _locate_all(
+    images: Sequence[FloatArray],
+    cameras: Sequence[CameraLike],
+    rings: _Rings,
+    centre: FloatArray,
+    rotation: FloatArray,
+    basis: FloatArray,
+    edge_offset_px: float,
+) -> list[_Edges]:
+    points = _plate_points(rings, centre, rotation, basis)
+    out = []
+    for image, camera in zip(images, cameras, strict=True):
+        uv = _project(camera, points)
+        centre_uv = _project(camera, centre)
+        normal = _outward_normals(uv, rings, centre_uv)
+        radii = [
+            float(np.mean(np.linalg.norm(uv[rings.ring_index == j] - centre_uv, axis=1)))
+            for j in range(int(rings.ring_index.max()) + 1)
+        ]
+        gaps = np.diff(sorted([0.0, *radii]))
+        half_width = float(np.clip(0.45 * gaps.min() - 0.5 * edge_offset_px, 0.5, 2.0))
+        offset, valid = _locate_edges(
+            image,
+            uv,
+            normal,
+            rings.polarity,
+            half_width_px=half_width,
+            edge_offset_px=edge_offset_px,
+        )
+        valid &= np.all(np.isfinite(uv), axis=1)
+        out.append(_Edges(uv, normal, uv + offset[:, None] * normal, valid))
+    return out
+
+
+def _residuals(
+    x: FloatArray,
+    cameras: Sequence[CameraLike],
+    edges: Sequence[_Edges],
+    rings: _Rings,
+    centre0: FloatArray,
+    tilt_basis: FloatArray,
+    basis: FloatArray,
+) -> FloatArray:
+    centre, rotation = _pose(x, centre0, tilt_basis)
+    points = _plate_points(rings, centre, rotation, basis)
+    parts = []
+    for camera, edge in zip(cameras, edges, strict=True):
+        uv = _project(camera, points)[edge.valid]
+        parts.append(np.sum(edge.normal[edge.valid] * (uv - edge.edge_uv[edge.valid]), axis=1))
+    return np.concatenate(parts)
+
+
+def _numeric_jacobian(
+    fun: Callable[[FloatArray], FloatArray], x: FloatArray, steps: FloatArray
+) -> FloatArray:
+    """Central differences, one column per parameter."""
+    columns = []
+    for i, h in enumerate(steps):
+        dx = np.zeros_like(x)
+        dx[i] = h
+        columns.append((fun(x + dx) - fun(x - dx)) / (2.0 * h))
+    return np.stack(columns, axis=1)
+
+
+def _lag_one_correlation(residuals: FloatArray, ring_of_row: npt.NDArray[np.int64]) -> float:
+    """Pooled lag-1 correlation of residuals that neighbour along a ring (same label)."""
+    same = ring_of_row[1:] == ring_of_row[:-1]
+    if np.count_nonzero(same) < 5:
+        return 0.0
+    a, b = residuals[:-1][same], residuals[1:][same]
+    denom = float(np.sqrt(np.sum(a * a) * np.sum(b * b)))
+    return float(np.sum(a * b) / denom) if denom > 0.0 else 0.0
+
+
+@dataclass(frozen=True)
+class _Limits:
+    min_view_angle_deg: float
+    min_radius_px: float
+    max_stderr_deg: float
+
+
+def _observability(
+    view_angle: FloatArray, radius_px: FloatArray, stderr_rad: float, limits: _Limits
+) -> str:
+    if not np.all(np.isfinite(view_angle)) or float(np.mean(view_angle)) < math.radians(
+        limits.min_view_angle_deg
+    ):
+        return (
+            f"the plate is too face-on (view angles {np.degrees(view_angle).round(1).tolist()} "
+            f"deg < {limits.min_view_angle_deg} deg)"
+        )
+    if np.nanmin(radius_px) < limits.min_radius_px:
+        return (
+            f"the plate is too small (outer ring {float(np.nanmin(radius_px)):.1f} px "
+            f"< {limits.min_radius_px} px)"
+        )
+    if not stderr_rad <= math.radians(limits.max_stderr_deg):
+        return (
+            f"the tilt is too uncertain (standard error {math.degrees(stderr_rad):.2f} deg "
+            f"> {limits.max_stderr_deg} deg)"
+        )
+    return ""
+
+
+def _angles_jacobian(normal: FloatArray, tangent: FloatArray, h: float = 1e-6) -> FloatArray:
+    """d(azimuth, elevation) / d(tilt a, b) at ``normal``, (2, 2)."""
+    columns = []
+    for t in tangent:
+        plus = normal + h * t
+        minus = normal - h * t
+        az_p, el_p = azimuth_elevation(plus / np.linalg.norm(plus))
+        az_m, el_m = azimuth_elevation(minus / np.linalg.norm(minus))
+        d_az = (float(az_p) - float(az_m) + np.pi) % (2 * np.pi) - np.pi
+        columns.append([d_az / (2 * h), (float(el_p) - float(el_m)) / (2 * h)])
+    return np.array(columns).T
+
+
+def _as_float_image(image: npt.ArrayLike) -> FloatArray:
+    img = np.asarray(image)
+    if img.ndim != 2:
+        raise ValueError(f"images must have shape (H, W), got {img.shape}")
+    return np.asarray(img, dtype=np.float64)
+
+
+def measure_plate_normal(
+    images: Sequence[npt.ArrayLike],
+    cameras: Sequence[CameraLike],
+    fiducial: Fiducial,
+    *,
+    centre_in_rover: npt.ArrayLike,
+    normal_in_rover: npt.ArrayLike,
+    method: Literal["edges", "score"] = "edges",
+    edge_offset_px: float = 0.75,
+    samples_per_px: float = 1.0,
+    max_rounds: int = 4,
+    tolerance_rad: float = 1e-4,
+    min_view_angle_deg: float = DEFAULT_MIN_VIEW_ANGLE_DEG,
+    min_radius_px: float = DEFAULT_MIN_RADIUS_PX,
+    max_stderr_deg: float = DEFAULT_MAX_STDERR_DEG,
+) -> PlateNormal:
+    """Measure a ring plate's face normal from its images in both cameras.
+
+    Parameters
+    ----------
+    images : two (H, W) array_like
+        Left and right images (any grey depth).
+    cameras : two camera models
+        For those images (half-resolution models for half-resolution images), used as is.
+    fiducial : Fiducial
+        Its rings (radii and polarities) define what is fitted.
+    centre_in_rover : (3,) array_like
+        Starting plate centre, metres (the triangulated detection).
+    normal_in_rover : (3,) array_like
+        Starting face normal (the arm model's); the fit looks for the normal near it.
+    method : {"edges", "score"}
+        ``edges``: robust least squares on located edge points (with standard errors);
+        ``score``: the directed-edge score maximised over the same five unknowns (Nelder-Mead;
+        no standard error), for comparison.
+    edge_offset_px : float
+        Half the step across an edge that locates it.
+    samples_per_px : float
+        Ring points per pixel of projected circumference (at least 16 per ring).
+    max_rounds : int
+        Edge locations at most (each followed by a fit).
+    tolerance_rad : float
+        The rounds stop once the normal moves less than this.
+    min_view_angle_deg, min_radius_px, max_stderr_deg : float
+        The observability limits (module notes).
+
+    Returns
+    -------
+    PlateNormal
+        ``ok=False`` with a reason when the plate does not project into both images, too few
+        edges are found, or the fit fails.
+    """
+    if len(images) != 2 or len(cameras) != 2:
+        raise ValueError(
+            f"images and cameras must be two each, got {len(images)} and {len(cameras)}"
+        )
+    if max_rounds < 1:
+        raise ValueError(f"max_rounds must be at least 1, got {max_rounds!r}")
+    if method not in ("edges", "score"):
+        raise ValueError(f"method must be 'edges' or 'score', got {method!r}")
+    imgs = [_as_float_image(image) for image in images]
+    centre0 = as_float_array(centre_in_rover, (3,), name="centre_in_rover")
+    normal0 = as_float_array(normal_in_rover, (3,), name="normal_in_rover")
+    if not np.linalg.norm(normal0) > 0.0:
+        raise ValueError("normal_in_rover must be non-zero, got [0, 0, 0]")
+    normal0 = normal0 / np.linalg.norm(normal0)
+    limits = _Limits(min_view_angle_deg, min_radius_px, max_stderr_deg)
+    basis = np.stack(plane_basis(normal0))
+    rings = _sized_rings(fiducial, cameras, centre0, basis, samples_per_px)
+    if rings is None:
+        return _failed(fiducial.name, "the plate does not project into both images")
+    if method == "score":
+        return _measure_by_score(imgs, cameras, fiducial, rings, centre0, normal0, basis, limits)
+    return _measure_by_edges(
+        imgs, cameras, fiducial, rings, centre0, normal0, basis, limits,
+        edge_offset_px=edge_offset_px, max_rounds=max_rounds, tolerance_rad=tolerance_rad,
+    )  # fmt: skip
+
+
+def _sized_rings(
+    fiducial: Fiducial,
+    cameras: Sequence[CameraLike],
+    centre: FloatArray,
+    basis: FloatArray,
+    samples_per_px: float,
+) -> _Rings | None:
+    """Ring points enough for the larger of the two images' projected circumferences."""
+    coarse = _ring_layout(fiducial, [16] * len(fiducial.rings))
+    points = _plate_points(coarse, centre, np.eye(3), basis)
+    counts = np.full(len(fiducial.rings), 16)
+    for camera in cameras:
+        uv = _project(camera, points)
+        if not np.all(np.isfinite(uv)):
+            return None
+        for j in range(len(fiducial.rings)):
+            ring = uv[coarse.ring_index == j]
+            length = float(np.sum(np.linalg.norm(ring - np.roll(ring, 1, axis=0), axis=1)))
+            counts[j] = max(counts[j], math.ceil(samples_per_px * length))
+    return _ring_layout(fiducial, [int(n) for n in np.clip(counts, 16, 2048)])
+
+
+def _tilt_basis(normal: FloatArray) -> FloatArray:
+    return np.stack(plane_basis(normal))
+
+
+def _finish(
+    fiducial: Fiducial,
+    cameras: Sequence[CameraLike],
+    rings: _Rings,
+    centre: FloatArray,
+    normal: FloatArray,
+    covariance: FloatArray,
+    tangent: FloatArray,
+    stats: tuple[float, int, int, int],
+    limits: _Limits,
+) -> PlateNormal:
+    view = np.array([_view_angle(camera, centre, normal) for camera in cameras])
+    radius = np.zeros(2)
+    outer = _plate_points(_ring_layout_outer(rings), centre, np.eye(3), _plane_of(normal))
+    for c, camera in enumerate(cameras):
+        uv = _project(camera, outer)
+        radius[c] = float(np.mean(np.linalg.norm(uv - _project(camera, centre), axis=1)))
+    stderr = math.sqrt(max(float(np.trace(covariance)) / 2.0, 0.0))
+    if np.all(np.isfinite(covariance)):
+        j = _angles_jacobian(normal, tangent)
+        angles = j @ covariance @ j.T
+        az_se, el_se = (math.sqrt(max(float(v), 0.0)) for v in np.diag(angles))
+    else:
+        stderr, az_se, el_se = math.nan, math.nan, math.nan
+    why = _observability(view, radius, stderr, limits)
+    rms, n_points, n_inliers, rounds = stats
+    return PlateNormal(
+        fiducial_name=fiducial.name,
+        ok=True,
+        reason="",
+        observable=not why,
+        observability=why,
+        normal_in_rover=normal,
+        centre_in_rover=centre,
+        covariance_rad2=covariance,
+        tangent_basis=tangent,
+        stderr_rad=stderr,
+        azimuth_stderr_rad=az_se,
+        elevation_stderr_rad=el_se,
+        view_angle_rad=view,
+        radius_px=radius,
+        rms_px=rms,
+        n_points=n_points,
+        n_inliers=n_inliers,
+        rounds=rounds,
+    )
+
+
+def _ring_layout_outer(rings: _Rings) -> _Rings:
+    keep = rings.ring_index == rings.outer
+    return _Rings(rings.offsets_m[keep], rings.ring_index[keep], rings.polarity[keep], rings.outer)
+
+
+def _plane_of(normal: FloatArray) -> FloatArray:
+    return np.stack(plane_basis(normal))
+
+
+def _measure_by_edges(
+    images: Sequence[FloatArray],
+    cameras: Sequence[CameraLike],
+    fiducial: Fiducial,
+    rings: _Rings,
+    centre0: FloatArray,
+    normal0: FloatArray,
+    basis: FloatArray,
+    limits: _Limits,
+    *,
+    edge_offset_px: float,
+    max_rounds: int,
+    tolerance_rad: float,
+) -> PlateNormal:
+    tilt = _tilt_basis(normal0)
+    x = np.zeros(_N_PARAMS)
+    edges: list[_Edges] = []
+    rounds = 0
+    for rounds in range(1, max_rounds + 1):  # noqa: B007 - the count is reported
+        centre, rotation = _pose(x, centre0, tilt)
+        edges = _locate_all(images, cameras, rings, centre, rotation, basis, edge_offset_px)
+        n_valid = sum(int(np.count_nonzero(e.valid)) for e in edges)
+        if n_valid < 4 * _N_PARAMS or any(np.count_nonzero(e.valid) < 8 for e in edges):
+            return _failed(fiducial.name, f"too few ring edges were found ({n_valid})")
+        args = (cameras, edges, rings, centre0, tilt, basis)
+        fit = optimize.least_squares(
+            _residuals, x, args=args, loss="soft_l1", f_scale=0.3, x_scale=[1, 1, 1, 0.02, 0.02]
+        )
+        if not fit.success or not np.all(np.isfinite(fit.x)):
+            return _failed(fiducial.name, f"the fit did not converge ({fit.message})")
+        moved = math.hypot(fit.x[3] - x[3], fit.x[4] - x[4])
+        x = np.asarray(fit.x, dtype=np.float64)
+        if moved < tolerance_rad:
+            break
+    centre, rotation = _pose(x, centre0, tilt)
+    normal = rotation @ normal0
+    tangent = np.stack([rotation @ tilt[0], rotation @ tilt[1]])
+    args = (cameras, edges, rings, centre0, tilt, basis)
+    residual = _residuals(x, *args)
+    scale = 1.4826 * float(np.median(np.abs(residual - np.median(residual))))
+    inlier = np.abs(residual) <= max(3.0 * scale, 1e-6)
+    n_in = int(np.count_nonzero(inlier))
+    if n_in <= 2 * _N_PARAMS:
+        return _failed(fiducial.name, f"too few ring edges fit the rings ({n_in})")
+    jac = _numeric_jacobian(
+        lambda v: _residuals(v, *args), x, np.array([1e-3, 1e-3, 1e-3, 1e-5, 1e-5])
+    )[inlier]
+    variance = float(np.sum(residual[inlier] ** 2)) / (n_in - _N_PARAMS)
+    labels = np.concatenate([rings.ring_index[e.valid] + 100 * c for c, e in enumerate(edges)])[
+        inlier
+    ]
+    rho = float(np.clip(_lag_one_correlation(residual[inlier], labels), 0.0, 0.95))
+    normal_matrix = jac.T @ jac
+    if np.linalg.cond(normal_matrix) > 1e14:
+        covariance = np.full((2, 2), np.inf)
+    else:
+        full = variance * (1.0 + rho) / (1.0 - rho) * np.linalg.inv(normal_matrix)
+        covariance = full[3:, 3:]
+    rms = math.sqrt(float(np.mean(residual[inlier] ** 2)))
+    n_points = int(residual.size)
+    return _finish(
+        fiducial, cameras, rings, centre, normal, covariance, tangent,
+        (rms, n_points, n_in, rounds), limits,
+    )  # fmt: skip
+
+
+def _measure_by_score(
+    images: Sequence[FloatArray],
+    cameras: Sequence[CameraLike],
+    fiducial: Fiducial,
+    rings: _Rings,
+    centre0: FloatArray,
+    normal0: FloatArray,
+    basis: FloatArray,
+    limits: _Limits,
+    *,
+    edge_offset_px: float = 1.0,
+) -> PlateNormal:
+    tilt = _tilt_basis(normal0)
+    contrast = [max(float(np.percentile(img, 95) - np.percentile(img, 5)), 1e-9) for img in images]
+
+    def negative_score(x: FloatArray) -> float:
+        centre, rotation = _pose(x, centre0, tilt)
+        points = _plate_points(rings, centre, rotation, basis)
+        total = 0.0
+        for image, camera, scale in zip(images, cameras, contrast, strict=True):
+            uv = _project(camera, points)
+            normal = _outward_normals(uv, rings, _project(camera, centre))
+            inside = uv - edge_offset_px * normal
+            outside = uv + edge_offset_px * normal
+            both = np.concatenate([inside, outside])
+            values = ndimage.map_coordinates(
+                image, np.stack([both[:, 1], both[:, 0]]), order=1, mode="nearest"
+            )
+            n = uv.shape[0]
+            total += float(rings.polarity @ (values[:n] - values[n:])) / (n * scale)
+        return -total
+
+    start = np.zeros(_N_PARAMS)
+    simplex = np.vstack([start, np.diag([0.3, 0.3, 0.3, 0.02, 0.02])])
+    fit = optimize.minimize(
+        negative_score,
+        start,
+        method="Nelder-Mead",
+        options={"initial_simplex": simplex, "xatol": 1e-5, "fatol": 1e-7, "maxiter": 2000},
+    )
+    centre, rotation = _pose(np.asarray(fit.x, dtype=np.float64), centre0, tilt)
+    normal = rotation @ normal0
+    tangent = np.stack([rotation @ tilt[0], rotation @ tilt[1]])
+    nan = np.full((2, 2), np.nan)
+    return _finish(
+        fiducial, cameras, rings, centre, normal, nan, tangent,
+        (math.nan, int(rings.offsets_m.shape[0]), 0, int(fit.nit)), limits,
+    )  # fmt: skip
