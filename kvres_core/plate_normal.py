@@ -22,8 +22,8 @@ loss lets a glint's or a cable's few points go; ``benchmarks/bench_orientation.p
 both against OpenCV ellipse fits (:func:`kvres_core.ellipse_normal.ellipse_normal`).
 
 Standard error: ``C = s^2 f (J^T J)^-1`` over the inlying points, with s^2 the residual
-variance and f = (1 + rho) / (1 - rho) for the lag-1 correlation rho of neighbouring residuals
-along a ring (neighbouring edge points share pixels). The tilt's standard error is its 2 x 2
+variance and f = 1 + 2 sum_k rho_k for the correlation rho_k of residuals k points apart along
+a ring (neighbouring edge points share pixels and blur). The tilt's standard error is its 2 x 2
 block; azimuth and elevation errors follow by the chain rule.
 
 Observability: near face-on the foreshortening changes with the square of the tilt, so the
@@ -71,6 +71,7 @@ DEFAULT_MAX_STDERR_DEG = 2.5
 """Tilts less certain than this (half the IDD's 5-degree specification) are not observable."""
 
 _N_PARAMS = 5
+_SECTORS = 8
 _MM = 1e-3
 
 
@@ -137,11 +138,13 @@ class PlateNormal:
 @dataclass(frozen=True)
 class _Rings:
     """The plate's ring points in its own plane: offsets (M, 2) in metres, with per point the
-    ring index and polarity, plus the index of the outer ring."""
+    ring index, polarity and arc (ring index * 100 + sector), plus the index of the outer
+    ring."""
 
     offsets_m: FloatArray
     ring_index: npt.NDArray[np.int64]
     polarity: FloatArray
+    arc: npt.NDArray[np.int64]
     outer: int
 
 
@@ -180,15 +183,25 @@ def _failed(name: str, reason: str) -> PlateNormal:
     )
 
 
-def _ring_layout(fiducial: Fiducial, points_per_ring: Sequence[int]) -> _Rings:
-    parts, index, polarity = [], [], []
+def _ring_layout(
+    fiducial: Fiducial, points_per_ring: Sequence[int], sectors: int = _SECTORS
+) -> _Rings:
+    parts, index, polarity, arc = [], [], [], []
     for j, (ring, n) in enumerate(zip(fiducial.rings, points_per_ring, strict=True)):
-        t = 2.0 * np.pi * np.arange(n) / n
+        k = np.arange(n)
+        t = 2.0 * np.pi * k / n
         parts.append(ring.radius_m * np.stack([np.cos(t), np.sin(t)], axis=1))
         index.append(np.full(n, j, dtype=np.int64))
         polarity.append(np.full(n, float(ring.polarity)))
+        arc.append(100 * j + (k * sectors) // n)
     outer = int(np.argmax([ring.radius_m for ring in fiducial.rings]))
-    return _Rings(np.concatenate(parts), np.concatenate(index), np.concatenate(polarity), outer)
+    return _Rings(
+        np.concatenate(parts),
+        np.concatenate(index),
+        np.concatenate(polarity),
+        np.concatenate(arc).astype(np.int64),
+        outer,
+    )
 
 
 def _plate_points(
@@ -237,8 +250,9 @@ def _locate_edges(
     half_width_px: float,
     edge_offset_px: float,
     step_px: float = 0.05,
-) -> tuple[FloatArray, BoolArray]:
-    """Signed offset along ``normal`` of each point's edge, and whether one was found.
+) -> tuple[FloatArray, BoolArray, FloatArray]:
+    """Signed offset along ``normal`` of each point's edge, whether one was found, and the
+    squared width of the step's peak (its variance, were it a Gaussian).
 
     The step ``-polarity (I(s + e) - I(s - e))`` (bright inside for polarity +1) is sampled
     for s in [-half_width_px, half_width_px] and its peak refined by a parabola; a peak on
@@ -265,7 +279,34 @@ def _locate_edges(
         shift = np.where(curvature < 0.0, 0.5 * (lo - hi) / curvature, 0.0)
     offset = s[best] + np.clip(shift, -1.0, 1.0) * step_px
     strong = peak >= 0.25 * np.median(peak[valid]) if np.any(valid) else valid
-    return np.asarray(offset, dtype=np.float64), valid & strong
+    with np.errstate(invalid="ignore", divide="ignore"):
+        width2 = np.where(curvature < 0.0, -peak * step_px**2 / curvature, np.nan)
+    return np.asarray(offset, dtype=np.float64), valid & strong, np.asarray(width2)
+
+
+def _blur_shift(uv: FloatArray, rings: _Rings, blur2_px2: float) -> FloatArray:
+    """Outward correction of edges found on a blurred curve: ``blur^2 / (2 rho)``.
+
+    Blur pulls the steepest point of a curved edge towards its centre of curvature by about
+    ``sigma^2 / (2 rho)`` (rho the local radius of curvature): more at the ends of a
+    foreshortened ring's major axis than at its minor axis, which would make the ring look
+    rounder, the plate more face-on, than it is. ``blur2_px2`` is the variance of the step
+    profile's peak, which holds the image's blur and the step's own width.
+    """
+    shift = np.zeros(uv.shape[0])
+    if not np.isfinite(blur2_px2):
+        return shift
+    for j in np.unique(rings.ring_index):
+        rows = np.flatnonzero(rings.ring_index == j)
+        ring = uv[rows]
+        d1 = 0.5 * (np.roll(ring, -1, axis=0) - np.roll(ring, 1, axis=0))
+        d2 = np.roll(ring, -1, axis=0) - 2.0 * ring + np.roll(ring, 1, axis=0)
+        cross = np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
+        speed = np.linalg.norm(d1, axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rho = np.where(cross > 0.0, speed**3 / cross, np.inf)
+        shift[rows] = blur2_px2 / (2.0 * rho)
+    return shift
 
 
 def _view_angle(camera: CameraLike, centre: FloatArray, normal: FloatArray) -> float:
@@ -299,7 +340,7 @@ def _locate_all(
         ]
         gaps = np.diff(sorted([0.0, *radii]))
         half_width = float(np.clip(0.45 * gaps.min() - 0.5 * edge_offset_px, 0.5, 2.0))
-        offset, valid = _locate_edges(
+        offset, valid, width2 = _locate_edges(
             image,
             uv,
             normal,
@@ -308,6 +349,8 @@ def _locate_all(
             edge_offset_px=edge_offset_px,
         )
         valid &= np.all(np.isfinite(uv), axis=1)
+        if np.any(valid):
+            offset = offset + _blur_shift(uv, rings, float(np.nanmedian(width2[valid])))
         out.append(_Edges(uv, normal, uv + offset[:, None] * normal, valid))
     return out
 
@@ -342,14 +385,49 @@ def _numeric_jacobian(
     return np.stack(columns, axis=1)
 
 
-def _lag_one_correlation(residuals: FloatArray, ring_of_row: npt.NDArray[np.int64]) -> float:
-    """Pooled lag-1 correlation of residuals that neighbour along a ring (same label)."""
-    same = ring_of_row[1:] == ring_of_row[:-1]
-    if np.count_nonzero(same) < 5:
-        return 0.0
-    a, b = residuals[:-1][same], residuals[1:][same]
-    denom = float(np.sqrt(np.sum(a * a) * np.sum(b * b)))
-    return float(np.sum(a * b) / denom) if denom > 0.0 else 0.0
+def _correlation_factor(
+    residuals: FloatArray, ring_of_row: npt.NDArray[np.int64], max_lag: int
+) -> float:
+    """Variance inflation ``1 + 2 sum_k rho_k`` of residuals correlated along each ring.
+
+    ``rho_k`` is the pooled correlation of residuals ``k`` apart on the same ring (same
+    label), summed while positive up to ``max_lag``: neighbouring edge points share pixels
+    and blur, so they do not count as independent.
+    """
+    total = 1.0
+    scale = float(np.mean(residuals * residuals))
+    if not scale > 0.0:
+        return total
+    for k in range(1, max_lag + 1):
+        same = ring_of_row[k:] == ring_of_row[:-k]
+        if np.count_nonzero(same) < 5:
+            break
+        rho = float(np.mean(residuals[k:][same] * residuals[:-k][same])) / scale
+        if rho <= 0.0:
+            break
+        total += 2.0 * rho
+    return total
+
+
+def _jackknife_covariance(
+    jac: FloatArray, residual: FloatArray, blocks: npt.NDArray[np.int64]
+) -> FloatArray:
+    """Delete-one-block jackknife covariance of the least-squares solution, linearised.
+
+    Leaving block b out moves the solution by ``-(J_b^T J_b)^-1 J_b^T r_b`` (one Gauss-Newton
+    step from the full solution, ``J_b``, ``r_b`` the rows kept); the spread of those moves
+    over the blocks, times (B - 1) / B, is the covariance. Blocks are arcs of a ring in one
+    image, so errors that are shared along an arc (lighting, dust, blur) count as they are.
+    """
+    labels = np.unique(blocks)
+    moves = []
+    for b in labels:
+        keep = blocks != b
+        j, r = jac[keep], residual[keep]
+        moves.append(-np.linalg.lstsq(j, r, rcond=None)[0])
+    m = np.array(moves)
+    centred = m - m.mean(axis=0)
+    return np.asarray((labels.size - 1) / labels.size * centred.T @ centred, dtype=np.float64)
 
 
 @dataclass(frozen=True)
@@ -414,6 +492,8 @@ def measure_plate_normal(
     samples_per_px: float = 1.0,
     max_rounds: int = 4,
     tolerance_rad: float = 1e-4,
+    correlation_lags: int = 8,
+    jackknife: bool = True,
     min_view_angle_deg: float = DEFAULT_MIN_VIEW_ANGLE_DEG,
     min_radius_px: float = DEFAULT_MIN_RADIUS_PX,
     max_stderr_deg: float = DEFAULT_MAX_STDERR_DEG,
@@ -444,6 +524,8 @@ def measure_plate_normal(
         Edge locations at most (each followed by a fit).
     tolerance_rad : float
         The rounds stop once the normal moves less than this.
+    correlation_lags : int
+        Lags of the residuals' correlation along a ring counted in the standard error.
     min_view_angle_deg, min_radius_px, max_stderr_deg : float
         The observability limits (module notes).
 
@@ -477,6 +559,7 @@ def measure_plate_normal(
     return _measure_by_edges(
         imgs, cameras, fiducial, rings, centre0, normal0, basis, limits,
         edge_offset_px=edge_offset_px, max_rounds=max_rounds, tolerance_rad=tolerance_rad,
+        max_lag=correlation_lags, jackknife=jackknife,
     )  # fmt: skip
 
 
@@ -556,7 +639,13 @@ def _finish(
 
 def _ring_layout_outer(rings: _Rings) -> _Rings:
     keep = rings.ring_index == rings.outer
-    return _Rings(rings.offsets_m[keep], rings.ring_index[keep], rings.polarity[keep], rings.outer)
+    return _Rings(
+        rings.offsets_m[keep],
+        rings.ring_index[keep],
+        rings.polarity[keep],
+        rings.arc[keep],
+        rings.outer,
+    )
 
 
 def _plane_of(normal: FloatArray) -> FloatArray:
@@ -576,6 +665,8 @@ def _measure_by_edges(
     edge_offset_px: float,
     max_rounds: int,
     tolerance_rad: float,
+    max_lag: int,
+    jackknife: bool,
 ) -> PlateNormal:
     tilt = _tilt_basis(normal0)
     x = np.zeros(_N_PARAMS)
@@ -614,13 +705,17 @@ def _measure_by_edges(
     labels = np.concatenate([rings.ring_index[e.valid] + 100 * c for c, e in enumerate(edges)])[
         inlier
     ]
-    rho = float(np.clip(_lag_one_correlation(residual[inlier], labels), 0.0, 0.95))
+    factor = _correlation_factor(residual[inlier], labels, max_lag=max_lag)
     normal_matrix = jac.T @ jac
     if np.linalg.cond(normal_matrix) > 1e14:
         covariance = np.full((2, 2), np.inf)
     else:
-        full = variance * (1.0 + rho) / (1.0 - rho) * np.linalg.inv(normal_matrix)
-        covariance = full[3:, 3:]
+        full = variance * factor * np.linalg.inv(normal_matrix)
+        arcs = np.concatenate([(rings.arc[e.valid] + 1000 * c) for c, e in enumerate(edges)])[
+            inlier
+        ]
+        jack = _jackknife_covariance(jac, residual[inlier], arcs)
+        covariance = jack[3:, 3:] if jackknife else full[3:, 3:]
     rms = math.sqrt(float(np.mean(residual[inlier] ** 2)))
     n_points = int(residual.size)
     return _finish(
