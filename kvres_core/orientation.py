@@ -32,10 +32,12 @@ from kvres_core.dataset import ModelSet
 from kvres_core.fiducials import Fiducial
 
 __all__ = [
+    "NormalResidual",
     "OrientationErrors",
     "TriadErrors",
     "azimuth_elevation",
     "fit_rigid",
+    "normal_residual",
     "orientation_errors",
     "table_one",
     "triad_errors",
@@ -277,3 +279,40 @@ def table_one(results: Mapping[str, TriadErrors] | Sequence[TriadErrors]) -> dic
             "orientation_deg": _mean_std(e.orientation_rad, degrees),
         }
     return out
+
+
+@dataclass(frozen=True, eq=False)
+class NormalResidual:
+    """Measured against kinematic facing direction, leading shape ``...``, radians.
+
+    ``angle_rad`` is the angle between the two unit normals (the orientation residual);
+    ``azimuth_rad`` and ``elevation_rad`` are the signed differences, measured minus
+    kinematic, of their azimuths (wrapped to [-pi, pi)) and elevations.
+    """
+
+    angle_rad: FloatArray
+    azimuth_rad: FloatArray
+    elevation_rad: FloatArray
+
+
+def normal_residual(measured: npt.ArrayLike, kinematic: npt.ArrayLike) -> NormalResidual:
+    """The orientation residual of measured normals (..., 3) against kinematic ones (..., 3).
+
+    >>> r = normal_residual([0.0, 0.0, -1.0], [0.0, np.sin(0.1), -np.cos(0.1)])
+    >>> round(float(np.degrees(r.angle_rad)), 4)
+    5.7296
+    """
+    m = as_float_array(measured, ("*", 3), name="measured", finite=False)
+    k = as_float_array(kinematic, m.shape, name="kinematic", finite=False)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        m = m / np.linalg.norm(m, axis=-1, keepdims=True)
+        k = k / np.linalg.norm(k, axis=-1, keepdims=True)
+    az_m, el_m = azimuth_elevation(m)
+    az_k, el_k = azimuth_elevation(k)
+    cross = np.linalg.norm(np.cross(m, k), axis=-1)
+    dot = np.sum(m * k, axis=-1)
+    return NormalResidual(
+        angle_rad=np.asarray(np.arctan2(cross, dot), dtype=np.float64),
+        azimuth_rad=_wrap(az_m - az_k),
+        elevation_rad=np.asarray(el_m - el_k, dtype=np.float64),
+    )

@@ -24,6 +24,7 @@ from kvres_core.detect import Detection, detect_fiducial
 from kvres_core.errors import ConfigurationError, KVResError
 from kvres_core.fiducials import Fiducial
 from kvres_core.metrics import DetectionMetrics, detection_metrics
+from kvres_core.orientation import normal_residual
 from kvres_core.pds import read_image as read_pds
 from kvres_core.pipeline._types import (
     CAMERAS,
@@ -33,6 +34,7 @@ from kvres_core.pipeline._types import (
     FiducialResult,
     PoseResult,
 )
+from kvres_core.plate_normal import measure_plate_normal
 from kvres_core.residuals import DEFAULT_SPEC_MM, kinematic_vision_residual
 from kvres_core.stereo import triangulate
 from kvres_core.template import Template, build_template
@@ -299,7 +301,7 @@ def process_pose(
                 )
         results.append(
             _stereo(
-                fiducial.name,
+                fiducial,
                 per_camera,
                 models,
                 images,
@@ -328,7 +330,7 @@ def process_pose(
 
 
 def _stereo(
-    name: str,
+    fiducial: Fiducial,
     per_camera: dict[Camera, CameraResult],
     models: dict[Camera, CameraModel],
     images: dict[Camera, npt.NDArray[Any] | None],
@@ -339,6 +341,7 @@ def _stereo(
     spec_mm: float,
 ) -> FiducialResult:
     """Triangulate one fiducial's two positions, measure and judge them, residual."""
+    name = fiducial.name
     left, right = per_camera["left"], per_camera["right"]
     failures = [f"{c.camera}: {c.reason}" for c in (left, right) if not c.ok]
     gap: float | None = None
@@ -393,4 +396,36 @@ def _stereo(
         image_residual_left_px=np.asarray(residual.image_residual_left_px, dtype=np.float64),
         image_residual_right_px=np.asarray(residual.image_residual_right_px, dtype=np.float64),
         over_spec=bool(residual.over_spec),
+        **_orientation(fiducial, per_camera, models, images, tri.points, normal, options),
     )
+
+
+def _orientation(
+    fiducial: Fiducial,
+    per_camera: dict[Camera, CameraResult],
+    models: dict[Camera, CameraModel],
+    images: dict[Camera, npt.NDArray[Any] | None],
+    vision_in_rover: FloatArray,
+    normal: FloatArray,
+    options: DetectOptions,
+) -> dict[str, Any]:
+    """The plate normal measured from both images, and its residual (empty when not made)."""
+    pair = [images[c] for c in CAMERAS]
+    if not options.measure_normal or any(per_camera[c].source != "detected" for c in CAMERAS):
+        return {}
+    if pair[0] is None or pair[1] is None:
+        return {}
+    measured = measure_plate_normal(
+        [pair[0], pair[1]],
+        [models["left"], models["right"]],
+        fiducial,
+        centre_in_rover=np.asarray(vision_in_rover, dtype=np.float64),
+        normal_in_rover=normal,
+    )
+    out: dict[str, Any] = {"plate_normal": measured}
+    if measured.ok:
+        r = normal_residual(measured.normal_in_rover, normal)
+        out["orientation_rad"] = float(r.angle_rad)
+        out["orientation_azimuth_rad"] = float(r.azimuth_rad)
+        out["orientation_elevation_rad"] = float(r.elevation_rad)
+    return out

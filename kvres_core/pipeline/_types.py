@@ -11,6 +11,7 @@ import numpy.typing as npt
 
 from kvres_core.detect import Detection
 from kvres_core.metrics import DetectionMetrics
+from kvres_core.plate_normal import PlateNormal
 from kvres_core.template import Template
 
 __all__ = ["CAMERAS", "Camera", "CameraResult", "DetectOptions", "FiducialResult", "PoseResult"]
@@ -40,6 +41,7 @@ class DetectOptions:
     samples_per_px: float = 1.0
     max_view_angle_deg: float = 80.0
     refine_triangulation: bool = False
+    measure_normal: bool = True
 
     def as_dict(self) -> dict[str, Any]:
         """The options by name (JSON-serialisable), recorded with each detection."""
@@ -116,6 +118,14 @@ class FiducialResult:
         Position minus projection of the kinematic point.
     over_spec : bool
         ``residual_mm > spec_mm``.
+    plate_normal : PlateNormal, optional
+        The face normal measured from the rings in both images
+        (:func:`kvres_core.plate_normal.measure_plate_normal`); None when a position came from
+        measurements.csv or ``DetectOptions.measure_normal`` is off.
+    orientation_rad, orientation_azimuth_rad, orientation_elevation_rad : float
+        The orientation residual: the angle between the measured and the kinematic normal,
+        and its azimuth and elevation parts (:func:`kvres_core.orientation.normal_residual`);
+        NaN without a measured normal.
     """
 
     fiducial: str
@@ -134,6 +144,10 @@ class FiducialResult:
     image_residual_left_px: FloatArray = field(default_factory=lambda: _NAN2.copy())
     image_residual_right_px: FloatArray = field(default_factory=lambda: _NAN2.copy())
     over_spec: bool = False
+    plate_normal: PlateNormal | None = None
+    orientation_rad: float = math.nan
+    orientation_azimuth_rad: float = math.nan
+    orientation_elevation_rad: float = math.nan
 
     def camera(self, name: str) -> CameraResult:
         """``left`` or ``right`` by name."""
