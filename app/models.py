@@ -262,6 +262,9 @@ class Detection(Base):
     residual: Mapped[Residual | None] = relationship(
         back_populates="detection", uselist=False, cascade="all, delete-orphan"
     )
+    orientation: Mapped[Orientation | None] = relationship(
+        back_populates="detection", uselist=False, cascade="all, delete-orphan"
+    )
 
 
 class Residual(Base):
@@ -283,6 +286,41 @@ class Residual(Base):
     over_spec: Mapped[bool] = mapped_column(Boolean)
 
     detection: Mapped[Detection] = relationship(back_populates="residual")
+
+
+class Orientation(Base):
+    """The plate normal measured from both images of a detection, and its orientation residual.
+
+    Rover frame; angles in radians. ``angle_rad`` is the angle between the measured and the
+    kinematic normal, ``azimuth_rad`` / ``elevation_rad`` its parts (measured minus kinematic);
+    ``observable`` False (with ``observability`` saying why) when the plate was too face-on,
+    too small or the tilt too uncertain; ``ok`` False (with ``reason``) when no normal was
+    measured.
+    """
+
+    __tablename__ = "orientation"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    detection_id: Mapped[int] = mapped_column(
+        ForeignKey("detection.id", ondelete="CASCADE"), unique=True
+    )
+    ok: Mapped[bool] = mapped_column(Boolean)
+    reason: Mapped[str] = mapped_column(Text, default="")
+    observable: Mapped[bool] = mapped_column(Boolean, index=True)
+    observability: Mapped[str] = mapped_column(Text, default="")
+    normal: Mapped[list[float] | None] = mapped_column(JSON)
+    kinematic_normal: Mapped[list[float]] = mapped_column(JSON)
+    angle_rad: Mapped[float | None] = mapped_column(Float)
+    azimuth_rad: Mapped[float | None] = mapped_column(Float)
+    elevation_rad: Mapped[float | None] = mapped_column(Float)
+    stderr_rad: Mapped[float | None] = mapped_column(Float)
+    azimuth_stderr_rad: Mapped[float | None] = mapped_column(Float)
+    elevation_stderr_rad: Mapped[float | None] = mapped_column(Float)
+    view_angle_left_rad: Mapped[float | None] = mapped_column(Float)
+    view_angle_right_rad: Mapped[float | None] = mapped_column(Float)
+    rms_px: Mapped[float | None] = mapped_column(Float)
+
+    detection: Mapped[Detection] = relationship(back_populates="orientation")
 
 
 class Review(Base):

@@ -32,13 +32,21 @@ from typing import Any, Literal
 
 import numpy as np
 
-from kvres_core.dataset import Dataset, Measurement, Pose, copy_unknown_files, write_dataset
+from kvres_core.dataset import (
+    DEFAULT_ORIENTATION_SPEC_DEG,
+    Dataset,
+    Measurement,
+    Pose,
+    copy_unknown_files,
+    write_dataset,
+)
 from kvres_core.metrics import METRIC_NAMES
 from kvres_core.pipeline import CameraResult, FiducialResult, PoseResult
 from kvres_core.residuals import summarize
 
 __all__ = [
     "DETECTION_COLUMNS",
+    "ORIENTATION_COLUMNS",
     "REPORT_FORMAT",
     "REPORT_VERSION",
     "accepted_measurements",
@@ -46,10 +54,12 @@ __all__ = [
     "detection_rows",
     "model_set_summary",
     "model_sets_section",
+    "orientation_summary",
     "poses_section",
     "primary_model_set",
     "write_detections",
     "write_export",
+    "write_orientations",
     "write_report",
 ]
 
@@ -221,17 +231,56 @@ def poses_section(dataset: Dataset) -> int:
     return len(dataset.poses)
 
 
-def model_set_summary(results: Sequence[PoseResult], *, spec_mm: float) -> dict[str, Any]:
+def measured_orientation(f: FiducialResult) -> bool:
+    """An accepted detection whose plate normal was measured and is observable."""
+    return bool(
+        f.accepted
+        and f.plate_normal is not None
+        and f.plate_normal.observable
+        and math.isfinite(f.orientation_rad)
+    )
+
+
+def orientation_summary(
+    results: Sequence[PoseResult], *, orientation_spec_deg: float = DEFAULT_ORIENTATION_SPEC_DEG
+) -> dict[str, Any] | None:
+    """``model_sets.NAME.orientation`` (spec v1.1), or None when no normal was measured.
+
+    Over the accepted detections with an observable measured normal: their number and the
+    mean, median and 95th percentile of the orientation residual (degrees), and the share over
+    ``orientation_spec_deg``.
+    """
+    angles = np.degrees(
+        [f.orientation_rad for r in results for f in r.fiducials if measured_orientation(f)]
+    )
+    if angles.size == 0:
+        return None
+    return {
+        "measured": int(angles.size),
+        "mean_deg": float(np.mean(angles)),
+        "median_deg": float(np.median(angles)),
+        "p95_deg": float(np.percentile(angles, 95)),
+        "frac_over_spec": float(np.mean(angles > orientation_spec_deg)),
+    }
+
+
+def model_set_summary(
+    results: Sequence[PoseResult],
+    *,
+    spec_mm: float,
+    orientation_spec_deg: float = DEFAULT_ORIENTATION_SPEC_DEG,
+) -> dict[str, Any]:
     """One entry of ``model_sets``.
 
     ``detected``: fiducials found in both images and triangulated (one per pose for the
     MBCP); ``accepted``: those the automatic acceptance kept; ``mean_mm``, ``median_mm``,
-    ``p95_mm`` and ``frac_over_spec``: of the accepted detections' residuals (null when none).
+    ``p95_mm`` and ``frac_over_spec``: of the accepted detections' residuals (null when none);
+    ``orientation`` (v1.1, when any normal was measured): :func:`orientation_summary`.
     """
     found = [f for r in results for f in r.fiducials if f.ok]
     accepted = [f.residual_mm for f in found if f.accepted]
     stats = summarize(np.array(accepted, dtype=np.float64), spec_mm=spec_mm)
-    return {
+    out: dict[str, Any] = {
         "detected": len(found),
         "accepted": len(accepted),
         "mean_mm": _number(stats["mean_mm"]),
@@ -239,14 +288,21 @@ def model_set_summary(results: Sequence[PoseResult], *, spec_mm: float) -> dict[
         "p95_mm": _number(stats["p95_mm"]),
         "frac_over_spec": _number(stats["frac_over_spec"]),
     }
+    orientation = orientation_summary(results, orientation_spec_deg=orientation_spec_deg)
+    if orientation is not None:
+        out["orientation"] = orientation
+    return out
 
 
 def model_sets_section(
-    results_by_set: Mapping[str, Sequence[PoseResult]], *, spec_mm: float
+    results_by_set: Mapping[str, Sequence[PoseResult]],
+    *,
+    spec_mm: float,
+    orientation_spec_deg: float = DEFAULT_ORIENTATION_SPEC_DEG,
 ) -> dict[str, dict[str, Any]]:
     """``model_sets``: :func:`model_set_summary` per model set, by name."""
     return {
-        name: model_set_summary(results, spec_mm=spec_mm)
+        name: model_set_summary(results, spec_mm=spec_mm, orientation_spec_deg=orientation_spec_deg)
         for name, results in sorted(results_by_set.items())
     }
 
@@ -273,7 +329,11 @@ def build_report(
         "version": REPORT_VERSION,
         "dataset": dataset.meta.name,
         "poses": poses_section(dataset),
-        "model_sets": model_sets_section(results_by_set, spec_mm=dataset.meta.spec_mm),
+        "model_sets": model_sets_section(
+            results_by_set,
+            spec_mm=dataset.meta.spec_mm,
+            orientation_spec_deg=dataset.meta.orientation_spec_deg,
+        ),
     }
     for name, section in (sections or {}).items():
         if name in report:
@@ -311,6 +371,28 @@ def accepted_measurements(results: Sequence[PoseResult]) -> list[Measurement]:
                         score,
                     )
                 )
+    return out
+
+
+ORIENTATION_COLUMNS: tuple[str, ...] = ("pose_id", "fiducial", "nx", "ny", "nz", "angle_deg")
+"""The export's ``orientations.csv`` (spec v1.1)."""
+
+
+def write_orientations(results: Sequence[PoseResult], path: str | PathLike[str]) -> Path:
+    """``orientations.csv``: the measured unit normal (rover frame) and its residual, degrees,
+    of every accepted detection with an observable measured normal (header only when none)."""
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(ORIENTATION_COLUMNS)
+    for result in results:
+        for f in result.fiducials:
+            if not measured_orientation(f) or f.plate_normal is None:
+                continue
+            n = f.plate_normal.normal_in_rover
+            angle = math.degrees(f.orientation_rad)
+            writer.writerow([result.pose_id, f.fiducial, *(repr(float(v)) for v in n), repr(angle)])
+    out = Path(path)
+    out.write_text(buffer.getvalue(), encoding="utf-8")
     return out
 
 
@@ -357,7 +439,8 @@ def write_export(
     -------
     Path
         The export folder. Its measurements.csv holds :func:`accepted_measurements`; its
-        poses.csv the poses that have at least one.
+        poses.csv the poses that have at least one; its orientations.csv (v1.1) the measured
+        normals (:func:`write_orientations`).
     """
     if images not in ("link", "copy", "none"):
         raise ValueError(f"images must be 'link', 'copy' or 'none', got {images!r}")
@@ -389,4 +472,5 @@ def write_export(
         measurements=measurements,
     )
     copy_unknown_files(dataset, root)
+    write_orientations(results, root / "orientations.csv")
     return root

@@ -18,7 +18,9 @@ outcome
     ``score_map_right`` (file names of the coarse maps in ``score_map_dir`` or None; the 0.1 px
     map is saved beside each as ``..._fine.npy``), ``detector_config``, and
     ``residual`` (None, or ``vision_m``, ``kinematic_m``, ``residual_m``, ``residual_mm``,
-    ``ray_gap_m``, ``image_residual_left_px``, ``image_residual_right_px``, ``over_spec``).
+    ``ray_gap_m``, ``image_residual_left_px``, ``image_residual_right_px``, ``over_spec``),
+    and ``orientation`` (None, or the measured plate normal and its residual: the columns of
+    the ``orientation`` table).
 
 The built-in composition is :func:`kvres_core.pipeline.process_pose`, the same one
 ``kvres run`` uses: prediction with the arm model (with deflection), detection (or
@@ -163,7 +165,32 @@ def _detection(f: FiducialResult, maps: dict[Any, Any], config: dict[str, Any]) 
             "image_residual_right_px": _uv(f.image_residual_right_px),
             "over_spec": bool(f.over_spec),
         }
+        entry["orientation"] = _orientation(f)
     return entry
+
+
+def _orientation(f: FiducialResult) -> dict[str, Any] | None:
+    """The measured plate normal and its residual (the ``orientation`` table's row)."""
+    p = f.plate_normal
+    if p is None:
+        return None
+    return {
+        "ok": p.ok,
+        "reason": p.reason,
+        "observable": p.observable,
+        "observability": p.observability,
+        "normal": [float(x) for x in p.normal_in_rover] if p.ok else None,
+        "kinematic_normal": [float(x) for x in f.normal_in_rover],
+        "angle_rad": _finite(f.orientation_rad),
+        "azimuth_rad": _finite(f.orientation_azimuth_rad),
+        "elevation_rad": _finite(f.orientation_elevation_rad),
+        "stderr_rad": _finite(p.stderr_rad),
+        "azimuth_stderr_rad": _finite(p.azimuth_stderr_rad),
+        "elevation_stderr_rad": _finite(p.elevation_stderr_rad),
+        "view_angle_left_rad": _finite(float(p.view_angle_rad[0])),
+        "view_angle_right_rad": _finite(float(p.view_angle_rad[1])),
+        "rms_px": _finite(p.rms_px),
+    }
 
 
 def process_pose(request: dict[str, Any]) -> Outcome:

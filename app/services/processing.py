@@ -21,13 +21,14 @@ from app.models import (
     DatasetModelSet,
     Detection,
     Job,
+    Orientation,
     Pose,
     Residual,
 )
 from app.services.consistency import judge_epipolar
 from kvres_core.residuals import summarize
 
-__all__ = ["finish_detect", "plan_detect", "store_detect"]
+__all__ = ["ORIENTATION_FIELDS", "finish_detect", "plan_detect", "store_detect"]
 
 _DETECTION_FIELDS = (
     "job_id",
@@ -48,6 +49,23 @@ _DETECTION_FIELDS = (
     "score_map_left_path",
     "score_map_right_path",
     "detector_config",
+)
+ORIENTATION_FIELDS = (
+    "ok",
+    "reason",
+    "observable",
+    "observability",
+    "normal",
+    "kinematic_normal",
+    "angle_rad",
+    "azimuth_rad",
+    "elevation_rad",
+    "stderr_rad",
+    "azimuth_stderr_rad",
+    "elevation_stderr_rad",
+    "view_angle_left_rad",
+    "view_angle_right_rad",
+    "rms_px",
 )
 _RESIDUAL_FIELDS = (
     "vision_m",
@@ -195,6 +213,12 @@ def store_detect(
         if d.get("residual") is not None
     ]
     upsert(session, Residual, residuals, keys=("detection_id",), update=_RESIDUAL_FIELDS)
+    orientations = [
+        {"detection_id": ids[d["fiducial"]], **d["orientation"]}
+        for d in outcome["detections"]
+        if d.get("orientation") is not None
+    ]
+    upsert(session, Orientation, orientations, keys=("detection_id",), update=ORIENTATION_FIELDS)
     return StoreOutcome()
 
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 from kvres_core.dataset._images import read_image, write_image
 from kvres_core.dataset._read import read_dataset
 from kvres_core.dataset._types import (
+    DEFAULT_ORIENTATION_SPEC_DEG,
     FORMAT_NAME,
     FORMAT_VERSION,
     Dataset,
@@ -33,6 +34,7 @@ from kvres_core.dataset._types import (
 from kvres_core.dataset._write import copy_unknown_files, write_dataset
 
 __all__ = [
+    "DEFAULT_ORIENTATION_SPEC_DEG",
     "FORMAT_NAME",
     "FORMAT_VERSION",
     "Dataset",

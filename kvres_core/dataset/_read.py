@@ -18,6 +18,7 @@ from kvres_core import _json_lines
 from kvres_core.arm import ArmModel, arm_from_dict
 from kvres_core.camera import CameraModel, parse_model
 from kvres_core.dataset._types import (
+    DEFAULT_ORIENTATION_SPEC_DEG,
     FLOAT_WHAT,
     FORMAT_NAME,
     FORMAT_VERSION,
@@ -97,6 +98,13 @@ def _read_meta(root: Path) -> tuple[DatasetMeta, tuple[Fiducial, ...]]:
     rig = get("rig", lambda v: isinstance(v, str), "a string", "")
     description = get("description", lambda v: isinstance(v, str), "a string", "")
     spec_mm = get("spec_mm", lambda v: is_number(v) and v > 0, "a positive number of mm", 10.0)
+    # v1.1, optional; checked here, kept with the unknown keys so that it is written back as is
+    get(
+        "orientation_spec_deg",
+        lambda v: is_number(v) and v > 0,
+        "a positive number of degrees",
+        DEFAULT_ORIENTATION_SPEC_DEG,
+    )
     size = get(
         "image_size",
         lambda v: (

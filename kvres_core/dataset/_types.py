@@ -15,6 +15,7 @@ from kvres_core.camera import CameraModel, half_resolution
 from kvres_core.fiducials import Fiducial
 
 __all__ = [
+    "DEFAULT_ORIENTATION_SPEC_DEG",
     "FORMAT_NAME",
     "FORMAT_VERSION",
     "Camera",
@@ -75,6 +76,11 @@ class Problem:
         return f"{where}: {self.message}"
 
 
+DEFAULT_ORIENTATION_SPEC_DEG = 5.0
+"""The IDD's orientation accuracy for novel science targets, the default of dataset.json's
+``orientation_spec_deg`` (v1.1)."""
+
+
 @dataclass(frozen=True)
 class DatasetMeta:
     """The metadata of dataset.json (fiducials apart); ``extra`` keeps unknown keys."""
@@ -98,6 +104,12 @@ class DatasetMeta:
             )
         object.__setattr__(self, "image_size", (size[0], size[1]))
         object.__setattr__(self, "spec_mm", float(self.spec_mm))
+
+    @property
+    def orientation_spec_deg(self) -> float:
+        """dataset.json's ``orientation_spec_deg`` (v1.1), default 5 degrees."""
+        value = self.extra.get("orientation_spec_deg", DEFAULT_ORIENTATION_SPEC_DEG)
+        return float(value)
 
 
 @dataclass(frozen=True, eq=False)
