@@ -575,8 +575,10 @@ def _sized_rings(
     points = _plate_points(coarse, centre, np.eye(3), basis)
     counts = np.full(len(fiducial.rings), 16)
     for camera in cameras:
-        uv = _project(camera, points)
-        if not np.all(np.isfinite(uv)):
+        with np.errstate(invalid="ignore", divide="ignore"):
+            uv, distance = camera.project(points)
+        uv = np.asarray(uv, dtype=np.float64)
+        if not (np.all(np.isfinite(uv)) and np.all(np.asarray(distance) > 0.0)):
             return None
         for j in range(len(fiducial.rings)):
             ring = uv[coarse.ring_index == j]

@@ -14,7 +14,7 @@ from app.batch import output_paths
 from app.cli import main
 from kvres_core.camera import read_model, rotate_model, write_model
 from kvres_core.dataset import read_dataset
-from kvres_core.report import DETECTION_COLUMNS, REPORT_FORMAT
+from kvres_core.report import DETECTION_COLUMNS, ORIENTATION_COLUMNS, REPORT_FORMAT
 from kvres_core.sim import simulate
 
 N_POSES = 5
@@ -50,13 +50,19 @@ def test_run_writes_the_report_the_spec_defines(run_out: Path) -> None:
     assert sorted(report["model_sets"]) == ["atlo", "tilted"]
     keys = ["detected", "accepted", "mean_mm", "median_mm", "p95_mm", "frac_over_spec"]
     for summary in report["model_sets"].values():
-        assert list(summary) == keys
+        assert [k for k in summary if k != "orientation"] == keys
         assert 0 < summary["accepted"] <= summary["detected"] <= N_POSES
         assert 0.0 < summary["median_mm"] <= summary["p95_mm"] < 60.0
         assert 0.0 <= summary["frac_over_spec"] <= 1.0
     # Panning one camera changes the disparity: the plate triangulates centimetres off.
     atlo, tilted = report["model_sets"]["atlo"], report["model_sets"]["tilted"]
     assert tilted["mean_mm"] > atlo["mean_mm"] + 3.0
+    # v1.1: the orientation residual of the accepted plates whose normal was measured
+    orientation = atlo["orientation"]
+    assert list(orientation) == ["measured", "mean_deg", "median_deg", "p95_deg", "frac_over_spec"]
+    assert 0 < orientation["measured"] <= atlo["accepted"]
+    assert 0.0 < orientation["median_deg"] <= orientation["p95_deg"] < 10.0
+    assert 0.0 <= orientation["frac_over_spec"] <= 1.0
 
 
 def test_run_export_is_a_dataset_of_the_accepted_detections(run_out: Path, mission: Path) -> None:
@@ -75,6 +81,18 @@ def test_run_export_is_a_dataset_of_the_accepted_detections(run_out: Path, missi
     for m in export.measurements:
         row = by_key[(m.pose_id, m.camera)]
         assert (m.sample, m.line) == (float(row["detected_sample"]), float(row["detected_line"]))
+    # v1.1: orientations.csv, the measured normals of the primary set's accepted plates
+    with (run_out / "export" / "orientations.csv").open(encoding="utf-8") as handle:
+        reader = csv.DictReader(handle)
+        assert tuple(reader.fieldnames or ()) == ORIENTATION_COLUMNS
+        normals = list(reader)
+    assert len(normals) == report["model_sets"]["atlo"]["orientation"]["measured"]
+    exported = {p.pose_id for p in export.poses}
+    for row in normals:
+        assert row["pose_id"] in exported and row["fiducial"] == "mbcp"
+        n = np.array([float(row[k]) for k in ("nx", "ny", "nz")])
+        assert abs(np.linalg.norm(n) - 1.0) < 1e-9
+        assert 0.0 <= float(row["angle_deg"]) < 10.0
     original = read_dataset(mission)
     for pose in export.poses:
         assert pose.left_image is not None and pose.left_image.is_file()
