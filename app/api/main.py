@@ -15,6 +15,7 @@ from app.api.routes import (
     jobs,
     login,
     model_sets,
+    orientation,
     poses,
     refit,
     reviews,
@@ -36,6 +37,7 @@ for module in (
     jobs,
     images,
     analysis,
+    orientation,
     refit,
     diagnosis,
 ):

@@ -249,6 +249,7 @@
     drawCamera("right", d, overlays.right);
     focusBoth();
     renderDetails(d);
+    document.dispatchEvent(new CustomEvent("kvres:detection-opened", { detail: { id: d.id } }));
     document.getElementById("comment").value = "";
     renderQueue();
     const url = new URL(location.href); url.searchParams.set("detection", d.id); history.replaceState(null, "", url);

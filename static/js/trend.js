@@ -87,6 +87,7 @@
     const drawers = trend.panels.map((d) => panel(d, trend.spec_mm));
     drawers.forEach((f) => f());
     document.getElementById("trend-empty").hidden = trend.panels.some((d) => d.points.length);
+    document.dispatchEvent(new CustomEvent("kvres:trend-loaded", { detail: { params: p } }));
   }
 
   form.addEventListener("submit", (event) => {

@@ -37,6 +37,7 @@ MODULES = [
     "app.services.export",
     "app.services.ingest",
     "app.services.jobs",
+    "app.services.orientation",
     "app.services.pipeline",
     "app.services.processing",
     "app.services.model_sets",

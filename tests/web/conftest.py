@@ -80,6 +80,7 @@ class LiveServer:
     dataset_id: int
     model_set_id: int
     admin: httpx.Client
+    data_dir: Path | None = None
 
     def api(self, path: str, **params: Any) -> Any:
         response = self.admin.get(f"{self.url}/api/v1{path}", params=params)
@@ -189,7 +190,7 @@ def live_server(
         ).json()
         detected = _wait_job(admin, url, job["id"])
         assert detected["status"] == "succeeded", detected
-        yield LiveServer(url, dataset_id, model_set_id, admin)
+        yield LiveServer(url, dataset_id, model_set_id, admin, data_dir)
     finally:
         admin.close()
         server.terminate()

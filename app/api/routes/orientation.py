@@ -1,0 +1,41 @@
+"""The plate's orientation: one detection's measured normal, and its trend per model set."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Query
+
+from app.api.deps import CurrentUser, DetectionDep, SessionDep
+from app.services.orientation import OrientationOut, detection_orientation, orientation_trend
+
+router = APIRouter(tags=["orientation"])
+
+
+@router.get("/detections/{detection_id}/orientation")
+def read_orientation(
+    session: SessionDep, user: CurrentUser, detection: DetectionDep
+) -> OrientationOut:
+    """The measured plate normal, its orientation residual, and the arrows to draw."""
+    return detection_orientation(session=session, detection=detection)
+
+
+@router.get("/trend/orientation")
+def read_orientation_trend(
+    session: SessionDep,
+    user: CurrentUser,
+    model_set_id: Annotated[list[int], Query()],
+    dataset_id: int | None = None,
+    resolution: str | None = None,
+    sol_min: int | None = None,
+    sol_max: int | None = None,
+) -> dict[str, Any]:
+    """Orientation residual vs sol, one panel per ``model_set_id`` (repeat the parameter)."""
+    return orientation_trend(
+        session=session,
+        model_set_ids=model_set_id,
+        dataset_id=dataset_id,
+        resolution=resolution,
+        sol_min=sol_min,
+        sol_max=sol_max,
+    )
