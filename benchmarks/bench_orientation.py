@@ -1,6 +1,7 @@
 """The plate's measured normal against the truth, by view angle: rings fitted vs ellipse fits.
 
     python benchmarks/bench_orientation.py [--poses 60] [--seed 15] [--data DIR] [--no-score]
+                                           [--lab-poses 18]
 
 Two simulated missions (``kvres_core.sim``, default nuisances), one at full and one at half
 resolution, ``--poses`` poses each, are rendered into ``--data`` (a temporary folder by
@@ -22,6 +23,14 @@ the share of the shipped method's measurements flagged observable; and, over the
 ones, the share whose azimuth and elevation errors both lie within 2 standard errors
 (``cover 2se``, about 91 % if the errors are calibrated and independent: 0.954^2), and of each
 component alone (``az`` / ``el``, about 95 %).
+
+Then, with the noise measured above at full resolution (the triangulated centre's error per
+axis, the normal's per tilt component), the poses needed to find a hidden wrist (joint 5)
+offset or tool rotation at 5 sigma from the position alone and from position and orientation
+(one-parameter Fisher information over the mission's poses, in order, cycling:
+:mod:`kvres_core.orientation_evidence`). Last, the HIPS Table I analogue on a rendered lab
+session (``--lab-poses``, 0 skips it): the triad's orientation errors against each plate's
+rings alone (:func:`kvres_core.orientation_table.plate_table_one`), through the pipeline.
 """
 
 from __future__ import annotations
@@ -43,7 +52,11 @@ from kvres_core.arm import forward_kinematics
 from kvres_core.dataset import Dataset, read_dataset, read_image
 from kvres_core.detect import detect_fiducial
 from kvres_core.ellipse_normal import ellipse_normal
+from kvres_core.fiducials import Fiducial, plane_basis
 from kvres_core.orientation import azimuth_elevation
+from kvres_core.orientation_evidence import detection_z, pose_jacobians
+from kvres_core.orientation_table import plate_table_one
+from kvres_core.pipeline import process_pose
 from kvres_core.plate_normal import measure_plate_normal
 from kvres_core.sim import simulate
 from kvres_core.stereo import triangulate
@@ -62,6 +75,10 @@ class Row:
     observable: bool
     z_az: float
     z_el: float
+    joint_angles: np.ndarray
+    attitude: np.ndarray
+    position_error_m: np.ndarray
+    tilt_error_rad: np.ndarray
 
 
 def mission(data: Path, *, poses: int, seed: int, resolution: str) -> Dataset:
@@ -139,7 +156,17 @@ def measure_dataset(dataset: Dataset, truth: dict[str, Any], args: argparse.Name
         )
         z_az, z_el = _z_scores(shipped, truth_normal)
         view = float(np.mean([f["view_angle_deg"] for f in seen]))
-        rows.append(Row(pose.resolution, view, errors, shipped.observable, z_az, z_el))
+        t0, t1 = plane_basis(truth_normal)
+        tilt = np.array([t0 @ shipped.normal_in_rover, t1 @ shipped.normal_in_rover])
+        rows.append(
+            Row(
+                pose.resolution, view, errors, shipped.observable, z_az, z_el,
+                np.asarray(pose.joint_angles, dtype=np.float64),
+                np.array([pose.roll_rad or 0.0, pose.pitch_rad or 0.0]),
+                np.asarray(tri.points, dtype=np.float64) - np.asarray(seen[0]["xyz_m"]),
+                tilt,
+            )
+        )  # fmt: skip
     return rows
 
 
@@ -171,6 +198,102 @@ def print_table(rows: list[Row], score: bool) -> None:
             print("| " + " | ".join([*cells, share, cover, az, el]) + " |")
 
 
+POWER_CAUSES = (
+    ("joint_offset[5]", "wrist (joint 5) offset", 0.3),
+    ("tool_rotation[x]", "tool rotation about x", 0.3),
+    ("tool_rotation[y]", "tool rotation about y", 0.3),
+)
+Z_FOUND = 5.0
+
+
+def _poses_needed(information: np.ndarray, value_rad: float) -> str:
+    """Poses (taken in order, cycling) until value / SE reaches Z_FOUND."""
+    if not np.sum(information) > 0.0:
+        return "never"
+    total, n = 0.0, 0
+    while n < 100_000:
+        total += information[n % information.size]
+        n += 1
+        if detection_z(np.sqrt([total]), value_rad) >= Z_FOUND:
+            return str(n)
+    return "> 100000"
+
+
+def print_power(rows: list[Row], dataset: Dataset, fiducial: Fiducial) -> None:
+    """Poses needed to find a hidden wrist offset or tool rotation at 5 sigma (one-parameter
+    information, each measurement whitened by the noise measured above at full resolution)."""
+    full = [r for r in rows if r.resolution == "full" and r.observable]
+    if not full:
+        return
+    position_sigma = float(np.sqrt(np.mean([r.position_error_m**2 for r in full])))
+    normal_sigma = float(np.sqrt(np.mean([r.tilt_error_rad**2 for r in full])))
+    q = np.array([r.joint_angles for r in full])
+    attitude = np.array([r.attitude for r in full])
+    names = [name for name, _, _ in POWER_CAUSES]
+    dp, dn = pose_jacobians(dataset.arm, q, fiducial, names, attitude_rad=attitude)
+    normals = np.array(
+        [
+            np.asarray(forward_kinematics(dataset.arm, r.joint_angles).T_rover_from_tool)[:3, :3]
+            @ fiducial.unit_normal
+            for r in full
+        ]
+    )
+    t0, t1 = plane_basis(normals)
+    tangent = np.stack([t0, t1], axis=1)
+    print(
+        f"\nmeasured noise at full resolution over {len(full)} plates: position "
+        f"{1000 * position_sigma:.2f} mm per axis (triangulated centre), normal "
+        f"{np.degrees(normal_sigma):.2f} deg per tilt component\n"
+    )
+    print(
+        "| hidden effect | size deg | poses to 5 sigma, position | position + orientation | ratio |"
+    )
+    print("|---|---|---|---|---|")
+    for k, (_, label, value_deg) in enumerate(POWER_CAUSES):
+        value = np.radians(value_deg)
+        info_p = np.sum(dp[..., k] ** 2, axis=1) / position_sigma**2
+        info_n = np.sum(np.einsum("pij,pj->pi", tangent, dn[..., k]) ** 2, axis=1) / normal_sigma**2
+        n_p, n_po = _poses_needed(info_p, value), _poses_needed(info_p + info_n, value)
+        ratio = f"{int(n_p) / int(n_po):.0f} x" if n_p.isdigit() and n_po.isdigit() else "-"
+        print(f"| {label} | {value_deg} | {n_p} | {n_po} | {ratio} |")
+
+
+def print_lab_table(root: Path, *, poses: int, seed: int) -> None:
+    """The HIPS Table I analogue on a rendered lab session: orientation from each plate's
+    rings against the triad's, per model set, through the whole pipeline."""
+    folder = root / "lab"
+    truth_path = folder / "truth.json"
+    reuse = truth_path.exists() and json.loads(truth_path.read_text()).get("seed") == seed
+    if not reuse:
+        simulate("lab", seed=seed, out_dir=folder, n_poses=poses)
+    dataset = read_dataset(folder)
+    results = {
+        name: [
+            process_pose(p, arm=dataset.arm, fiducials=dataset.fiducials, model_set=m)
+            for p in dataset.poses
+        ]
+        for name, m in dataset.model_sets.items()
+    }
+    table = plate_table_one(results, dataset.fiducials)
+    print(f"\nTable I analogue, lab session of {len(dataset.poses)} poses (triad of 3 plates):\n")
+    print("| model set | from | n | azimuth deg | elevation deg | orientation deg |")
+    print("|---|---|---|---|---|---|")
+    for name, rows in table.items():
+        for kind, label, count in (
+            ("triad", "triad (3 centres)", "poses"),
+            ("plate", "one plate's rings", "plates"),
+        ):
+            row = rows[kind]
+            if not row.get(count):
+                print(f"| {name} | {label} | 0 | - | - | - |")
+                continue
+            cells = [
+                f"{row[k]['mean']:.2f} +- {row[k]['std']:.2f}"
+                for k in ("azimuth_deg", "elevation_deg", "orientation_deg")
+            ]
+            print(f"| {name} | {label} | {row[count]} | " + " | ".join(cells) + " |")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--poses", type=int, default=60, help="poses per resolution")
@@ -179,17 +302,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--error-mm", type=float, default=2.0)
     parser.add_argument("--error-deg", type=float, default=2.0)
     parser.add_argument("--no-score", dest="score", action="store_false")
+    parser.add_argument("--lab-poses", type=int, default=18, help="lab session (0: none)")
     args = parser.parse_args(argv)
     root = Path(args.data) if args.data else Path(tempfile.mkdtemp(prefix="kvres-orient-"))
     rows: list[Row] = []
     t0 = time.perf_counter()
+    datasets = {}
     for resolution in ("full", "half"):
         folder = root / resolution
-        dataset = mission(folder, poses=args.poses, seed=args.seed, resolution=resolution)
+        datasets[resolution] = mission(
+            folder, poses=args.poses, seed=args.seed, resolution=resolution
+        )
         truth = json.loads((folder / "truth.json").read_text())
-        rows += measure_dataset(dataset, truth, args)
+        rows += measure_dataset(datasets[resolution], truth, args)
     print(f"measured {len(rows)} plates in {time.perf_counter() - t0:.0f} s\n")
     print_table(rows, args.score)
+    print_power(rows, datasets["full"], datasets["full"].fiducials[0])
+    if args.lab_poses:
+        print_lab_table(root, poses=args.lab_poses, seed=args.seed)
     return 0
 
 
