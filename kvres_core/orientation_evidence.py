@@ -77,7 +77,7 @@ def pose_jacobians(
     normal_jacobian : (P, 3, K) ndarray
         Per unit (radians of turn per radian for rotations).
     """
-    q = as_float_array(joint_angles, ("P", arm.n_joints), name="joint_angles")
+    q = as_float_array(joint_angles, ("N", arm.n_joints), name="joint_angles")
     attitude = (
         None
         if attitude_rad is None
@@ -128,10 +128,10 @@ def orientation_rows(
     normal_jacobian : (P, 3, K) array_like
         :func:`pose_jacobians`' second output.
     """
-    measured = as_float_array(measured_normals, ("P", 3), name="measured_normals", finite=False)
+    measured = as_float_array(measured_normals, ("N", 3), name="measured_normals", finite=False)
     kinematic = as_float_array(kinematic_normals, measured.shape, name="kinematic_normals")
     sigma = as_float_array(stderr_rad, (measured.shape[0],), name="stderr_rad", finite=False)
-    jac = as_float_array(normal_jacobian, (measured.shape[0], 3, "K"), name="normal_jacobian")
+    jac = as_float_array(normal_jacobian, (measured.shape[0], 3, "N"), name="normal_jacobian")
     keep = np.all(np.isfinite(measured), axis=1) & np.isfinite(sigma) & (sigma > 0.0)
     t0, t1 = plane_basis(kinematic)
     tangent = np.stack([t0, t1], axis=1)  # (P, 2, 3)
