@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from kvres_core.arm import write_arm
 from kvres_core.causes import world_from_models
@@ -32,6 +33,7 @@ from kvres_core.fiducials import Fiducial
 from kvres_core.findings import Diagnosis, held_out_summary
 from kvres_core.hips import save_model_set
 from kvres_core.measurements import Measurements
+from kvres_core.orientation_evidence import with_orientation
 from kvres_core.pipeline import PoseResult
 from kvres_core.structure import factor_trends, residual_structure
 
@@ -160,12 +162,17 @@ def diagnosis_section(result: DatasetDiagnosis | Diagnosis) -> dict[str, Any]:
     return diagnosis.to_report()
 
 
-def structure_data(result: DatasetDiagnosis, *, bins: int = 8) -> dict[str, Any]:
+def structure_data(
+    result: DatasetDiagnosis, *, bins: int = 8, orientation_rad: npt.ArrayLike | None = None
+) -> dict[str, Any]:
     """The residual structure of the measurements, nominal and extended, for plots.
 
     ``{"pose_id", "train", "nominal": {factors, residuals}, "extended": {...},
     "trends": {factor: ...}}`` (see :mod:`kvres_core.structure`), with NaN as None; the
     trends are of the nominal model, strongest first. Empty dict without measurements.
+    ``orientation_rad`` (N, 3), per measurement row the orientation residual and its azimuth
+    and elevation parts (NaN where none), adds them to the nominal residuals
+    (:func:`kvres_core.orientation_evidence.with_orientation`).
     """
     meas = result.measurements
     if meas is None:
@@ -173,6 +180,8 @@ def structure_data(result: DatasetDiagnosis, *, bins: int = 8) -> dict[str, Any]
     diagnosis = result.diagnosis
     normals = {f.name: np.asarray(f.normal, dtype=np.float64) for f in result.fiducials}
     nominal = residual_structure(diagnosis.nominal, meas, normals=normals)
+    if orientation_rad is not None:
+        nominal = with_orientation(nominal, orientation_rad)
     extended = residual_structure(
         diagnosis.nominal, meas, changes=diagnosis.changes(meas.sol), normals=normals
     )

@@ -15,7 +15,9 @@ measurement's standard error: whitened rows that stack with the position rows' o
 derivatives with respect to parameters named as in :func:`kvres_core.arm_jacobian.param_names`
 (``joint_offset[5]``, ``tool_rotation[x]``, ...), by central differences of the forward
 kinematics (with gravity deflection), and :func:`detection_z` the significance a parameter
-change reaches from given rows.
+change reaches from given rows. :func:`with_orientation` adds the orientation residual to the
+diagnosis's residual structure, so that its trends against the factors are shown with the
+position's.
 """
 
 from __future__ import annotations
@@ -31,9 +33,17 @@ from kvres_core.arm import forward_kinematics
 from kvres_core.arm_jacobian import apply_param_deltas
 from kvres_core.arm_model import ArmModel
 from kvres_core.fiducials import Fiducial, plane_basis
+from kvres_core.structure import ResidualStructure
 from kvres_core.transforms import apply_transform
 
-__all__ = ["OrientationRows", "detection_z", "orientation_rows", "pose_jacobians"]
+__all__ = [
+    "ORIENTATION_RESIDUALS",
+    "OrientationRows",
+    "detection_z",
+    "orientation_rows",
+    "pose_jacobians",
+    "with_orientation",
+]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -153,3 +163,35 @@ def detection_z(jacobian: npt.ArrayLike, value: float) -> float:
     j = np.asarray(jacobian, dtype=np.float64).reshape(-1)
     information = float(j @ j)
     return float(abs(value) * np.sqrt(information)) if information > 0.0 else 0.0
+
+
+ORIENTATION_RESIDUALS = ("orientation_deg", "orientation_azimuth_deg", "orientation_elevation_deg")
+"""The residual components :func:`with_orientation` adds to a residual structure."""
+
+
+def with_orientation(
+    structure: ResidualStructure, orientation_rad: npt.ArrayLike
+) -> ResidualStructure:
+    """The residual structure with the orientation residual of each row added, in degrees.
+
+    Parameters
+    ----------
+    structure : ResidualStructure
+        From :func:`kvres_core.structure.residual_structure` (N rows).
+    orientation_rad : (N, 3) array_like
+        Per row the angle between the measured and the kinematic normal and its azimuth and
+        elevation parts (:func:`kvres_core.orientation.normal_residual`); NaN where no
+        observable normal was measured.
+
+    Notes
+    -----
+    The components are named :data:`ORIENTATION_RESIDUALS`; :func:`kvres_core.structure.
+    factor_trends` then ranks the factors by them too (a wrist offset shows against joint 5's
+    angle in the orientation long before it does in the position).
+    """
+    n = len(next(iter(structure.factors.values()))) if structure.factors else 0
+    values = as_float_array(orientation_rad, (n, 3), name="orientation_rad", finite=False)
+    residuals = dict(structure.residuals)
+    for k, name in enumerate(ORIENTATION_RESIDUALS):
+        residuals[name] = np.degrees(values[:, k])
+    return ResidualStructure(structure.factors, residuals, structure.pose_id)

@@ -62,3 +62,27 @@ def test_plate_table_one_refuses_a_wrong_triad() -> None:
     with pytest.raises(ValueError, match="triad must be three distinct fiducials, got 1"):
         plate_table_one({}, [FIDUCIAL])
     assert plate_table_one({}, list(triad())) == {}
+
+
+def test_with_orientation_adds_the_residual_in_degrees_to_the_structure() -> None:
+    from kvres_core.orientation_evidence import ORIENTATION_RESIDUALS, with_orientation
+    from kvres_core.structure import ResidualStructure, factor_trends
+
+    rng = np.random.default_rng(3)
+    joint5 = rng.uniform(-1.0, 1.0, 40)
+    structure = ResidualStructure(
+        {"sol": np.arange(40.0), "joint5": joint5},
+        {"residual_mm": rng.normal(2.0, 0.2, 40)},
+        tuple(f"p{k}" for k in range(40)),
+    )
+    # an orientation residual that follows joint 5, one row without a measured normal
+    angles = np.stack([np.radians(1.0 + joint5), np.zeros(40), np.radians(1.0 + joint5)], axis=1)
+    angles[7] = np.nan
+    out = with_orientation(structure, angles)
+    assert set(out.residuals) == {"residual_mm", *ORIENTATION_RESIDUALS}
+    assert out.residuals["orientation_deg"][0] == pytest.approx(1.0 + joint5[0])
+    assert np.isnan(out.residuals["orientation_deg"][7])
+    trends = factor_trends(out, bins=4)
+    assert trends["joint5"]["strongest"][0] in ("orientation_deg", "orientation_elevation_deg")
+    with pytest.raises(ValueError, match="orientation_rad must have shape"):
+        with_orientation(structure, np.zeros((3, 3)))

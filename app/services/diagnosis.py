@@ -33,6 +33,7 @@ from app.models import (
 )
 from app.services.export import export_rows
 from app.services.model_sets import content_digest, link_model_set, store_model_set
+from app.services.orientation import orientation_observation, orientation_rows_of
 from kvres_core.arm import arm_from_dict, arm_to_dict
 from kvres_core.camera import CAHV, CAHVOR, CAHVORE, format_model, parse_model
 from kvres_core.dataset import ModelSet
@@ -89,10 +90,14 @@ def plan_diagnose(session: Session, job: Job, context: JobContext) -> Plan:
     measured = []
     for row in rows:
         pose = poses[row["pose_id"]]
+        detection_id = detection_ids.get((pose.id, row["fiducial"]))
         measured.append(
             {
                 "pose_db_id": pose.id,
-                "detection_id": detection_ids.get((pose.id, row["fiducial"])),
+                "detection_id": detection_id,
+                "orientation_rad": orientation_observation(
+                    session=session, detection_id=detection_id
+                ),
                 "pose_key": pose.pose_key,
                 "sol": pose.sol,
                 "half": pose.resolution == "half",
@@ -191,7 +196,7 @@ def run_diagnosis(item: dict[str, Any]) -> dict[str, Any]:
         "pose_db_id": [r["pose_db_id"] for r in rows],
         "detection_id": [r["detection_id"] for r in rows],
         "diagnosis": diagnosis_section(wrapped),
-        "structure": structure_data(wrapped),
+        "structure": structure_data(wrapped, orientation_rad=orientation_rows_of(rows)),
         "extended": extended,
     }
 

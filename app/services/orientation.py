@@ -32,6 +32,8 @@ __all__ = [
     "OrientationOut",
     "dataset_orientation_spec_deg",
     "detection_orientation",
+    "orientation_observation",
+    "orientation_rows_of",
     "orientation_trend",
 ]
 
@@ -209,3 +211,26 @@ def orientation_trend(
         }
         panels.append({"model_set_id": model_set_id, "points": points, "summary": summary})
     return {"spec_deg": spec, "panels": panels}
+
+
+def orientation_observation(*, session: Session, detection_id: int | None) -> list[float] | None:
+    """The detection's orientation residual and its azimuth and elevation parts (radians),
+    when an observable normal was measured: what the diagnosis adds to its residuals."""
+    if detection_id is None:
+        return None
+    row = session.scalars(
+        select(Orientation).where(Orientation.detection_id == detection_id)
+    ).one_or_none()
+    if row is None or not row.observable or row.angle_rad is None:
+        return None
+    parts = (row.angle_rad, row.azimuth_rad, row.elevation_rad)
+    return [math.nan if v is None else float(v) for v in parts]
+
+
+def orientation_rows_of(rows: Sequence[dict[str, Any]]) -> np.ndarray | None:
+    """(N, 3) orientation residuals of the diagnosis's rows (NaN where none), or None when no
+    row has one."""
+    values = [r.get("orientation_rad") for r in rows]
+    if all(v is None for v in values):
+        return None
+    return np.array([[math.nan] * 3 if v is None else v for v in values], dtype=np.float64)
