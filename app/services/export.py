@@ -7,7 +7,9 @@ the kinematic 3D point (rover frame, metres) and the detected image position in 
 
 Files, in ``DATA_DIR/exports/job_ID/``: ``detections.csv``, ``detections.json`` and, for a
 dataset ingested from a v1 folder, ``dataset/``: a v1 folder whose ``measurements.csv`` holds
-the accepted detections (its poses carry no images; the measurements cover them).
+the accepted detections (its poses carry no images; the measurements cover them) and, spec
+v1.1, ``orientations.csv``: the measured plate normals of those detections where one was
+observable, with their orientation residual.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +31,7 @@ from app.models import (
     DatasetModelSet,
     Detection,
     Job,
+    Orientation,
     Pose,
     Residual,
     Review,
@@ -36,6 +40,7 @@ from app.models import (
 from app.services.reviews import consensus
 from kvres_core.camera import parse_model
 from kvres_core.dataset import Measurement, ModelSet, read_dataset, write_dataset
+from kvres_core.report import ORIENTATION_COLUMNS
 
 __all__ = [
     "EXPORT_COLUMNS",
@@ -115,9 +120,30 @@ def export_rows(
                 ],
                 "model_set": f"{model_set.name} v{model_set.version}",
                 "detector_config": detection.detector_config,
+                **_orientation_fields(detection.orientation),
             }
         )
     return rows
+
+
+def _orientation_fields(row: Orientation | None) -> dict[str, Any]:
+    """The measured plate normal (rover frame) and its residual in degrees, of an observable
+    measurement (None otherwise): the export's orientations.csv (spec v1.1)."""
+    if row is None or not row.observable or row.normal is None or row.angle_rad is None:
+        return {"normal": None, "orientation_deg": None}
+    return {"normal": row.normal, "orientation_deg": math.degrees(row.angle_rad)}
+
+
+def _write_orientations(rows: list[dict[str, Any]], path: Path) -> None:
+    with path.open("w", newline="", encoding="utf-8") as stream:
+        writer = csv.writer(stream, lineterminator="\n")
+        writer.writerow(ORIENTATION_COLUMNS)
+        for r in rows:
+            if r.get("normal") is not None and r.get("orientation_deg") is not None:
+                nx, ny, nz = (repr(float(v)) for v in r["normal"])
+                writer.writerow(
+                    [r["pose_id"], r["fiducial"], nx, ny, nz, repr(r["orientation_deg"])]
+                )
 
 
 def write_export(item: dict[str, Any]) -> dict[str, Any]:
@@ -175,6 +201,7 @@ def write_export(item: dict[str, Any]) -> dict[str, Any]:
             poses=poses,
             measurements=measurements,
         )
+        _write_orientations(rows, out / "dataset" / "orientations.csv")
         files.append("dataset/")
     return {"files": files, "rows": len(rows)}
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any
 
@@ -37,9 +38,32 @@ def process_pose(request: dict[str, Any]) -> dict[str, Any]:
                     "image_residual_right_px": [1.0, 1.0],
                     "over_spec": residual_mm > 10.0,
                 },
+                "orientation": _orientation(float(request["pose_id"])),
             }
             for f in request["fiducials"]
         ]
+    }
+
+
+def _orientation(angle_deg: float) -> dict[str, Any]:
+    """A measured normal turned ``angle_deg`` (the pose id) from the kinematic -z."""
+    a = math.radians(angle_deg)
+    return {
+        "ok": True,
+        "reason": "",
+        "observable": True,
+        "observability": "",
+        "normal": [0.0, math.sin(a), -math.cos(a)],
+        "kinematic_normal": [0.0, 0.0, -1.0],
+        "angle_rad": a,
+        "azimuth_rad": 0.0,
+        "elevation_rad": -a,
+        "stderr_rad": 0.005,
+        "azimuth_stderr_rad": 0.005,
+        "elevation_stderr_rad": 0.005,
+        "view_angle_left_rad": 0.5,
+        "view_angle_right_rad": 0.55,
+        "rms_px": 0.1,
     }
 
 

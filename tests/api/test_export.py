@@ -2,6 +2,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 from pathlib import Path
 
 import pytest
@@ -56,6 +57,19 @@ def test_export_writes_accepted_detections_with_provenance(
     assert len(folder.poses) == 2
     assert len(folder.measurements) == 4
     assert folder.problems == []
+    # spec v1.1: the measured normals of the exported detections, with their residual
+    exported = Path(settings.data_dir) / export["result"]["folder"] / "dataset"
+    with (exported / "orientations.csv").open(encoding="utf-8") as handle:
+        normals = list(csv.DictReader(handle))
+    assert [tuple(r) for r in normals[:1]] == [
+        ("pose_id", "fiducial", "nx", "ny", "nz", "angle_deg")
+    ]
+    kept = {r["pose_id"] for r in document["rows"]}
+    assert {r["pose_id"] for r in normals} == kept
+    for r in normals:
+        n = [float(r[k]) for k in ("nx", "ny", "nz")]
+        assert math.isclose(math.hypot(*n), 1.0)
+        assert float(r["angle_deg"]) > 0.0
 
     missing = client.get(f"/api/v1/jobs/{export['id']}/files/secrets.txt")
     assert missing.status_code == 404
