@@ -21,9 +21,11 @@ comparison), the least-squares form gives the standard error from the residuals,
 loss lets a glint's or a cable's few points go; ``benchmarks/bench_orientation.py`` measures
 both against OpenCV ellipse fits (:func:`kvres_core.ellipse_normal.ellipse_normal`).
 
-Standard error: ``C = s^2 f (J^T J)^-1`` over the inlying points, with s^2 the residual
-variance and f = 1 + 2 sum_k rho_k for the correlation rho_k of residuals k points apart along
-a ring (neighbouring edge points share pixels and blur). The tilt's standard error is its 2 x 2
+Standard error: a delete-one-arc jackknife of the linearised fit (arcs of each ring in each
+image, so that errors shared along an arc count as they are), or ``C = s^2 f (J^T J)^-1``
+with f = 1 + 2 sum_k rho_k for the correlation rho_k of residuals k points apart along a ring
+(``jackknife=False``), plus a shared edge-model error (:data:`DEFAULT_SYSTEMATIC_PX`). The
+tilt's standard error is its 2 x 2
 block; azimuth and elevation errors follow by the chain rule.
 
 Observability: near face-on the foreshortening changes with the square of the tilt, so the
@@ -54,6 +56,7 @@ __all__ = [
     "DEFAULT_MAX_STDERR_DEG",
     "DEFAULT_MIN_RADIUS_PX",
     "DEFAULT_MIN_VIEW_ANGLE_DEG",
+    "DEFAULT_SYSTEMATIC_PX",
     "PlateNormal",
     "measure_plate_normal",
 ]
@@ -66,6 +69,14 @@ DEFAULT_MIN_VIEW_ANGLE_DEG = 10.0
 
 DEFAULT_MIN_RADIUS_PX = 4.0
 """An outer ring projecting smaller than this (either image) is too small to read a tilt from."""
+
+DEFAULT_SYSTEMATIC_PX = 0.04
+"""An edge-location error of the ring model shared along the rings (what blur, sampling and
+shading leave after the blur correction), pixels; it adds ``(systematic_px / radius_px)^2``
+per tilt component to the covariance, ``radius_px`` the outer ring's mean projected radius.
+The value is the one that makes the full-resolution standard errors cover the errors of a
+calibration run of ``benchmarks/bench_orientation.py`` (seed 15); the README reports the
+coverage on another seed."""
 
 DEFAULT_MAX_STDERR_DEG = 2.5
 """Tilts less certain than this (half the IDD's 5-degree specification) are not observable."""
@@ -494,6 +505,7 @@ def measure_plate_normal(
     tolerance_rad: float = 1e-4,
     correlation_lags: int = 8,
     jackknife: bool = True,
+    systematic_px: float = DEFAULT_SYSTEMATIC_PX,
     min_view_angle_deg: float = DEFAULT_MIN_VIEW_ANGLE_DEG,
     min_radius_px: float = DEFAULT_MIN_RADIUS_PX,
     max_stderr_deg: float = DEFAULT_MAX_STDERR_DEG,
@@ -526,6 +538,10 @@ def measure_plate_normal(
         The rounds stop once the normal moves less than this.
     correlation_lags : int
         Lags of the residuals' correlation along a ring counted in the standard error.
+    jackknife : bool
+        The standard error by the arcs' jackknife (default) or by the correlation factor.
+    systematic_px : float
+        The shared edge-model error added to the standard error (module notes).
     min_view_angle_deg, min_radius_px, max_stderr_deg : float
         The observability limits (module notes).
 
@@ -559,7 +575,7 @@ def measure_plate_normal(
     return _measure_by_edges(
         imgs, cameras, fiducial, rings, centre0, normal0, basis, limits,
         edge_offset_px=edge_offset_px, max_rounds=max_rounds, tolerance_rad=tolerance_rad,
-        max_lag=correlation_lags, jackknife=jackknife,
+        max_lag=correlation_lags, jackknife=jackknife, systematic_px=systematic_px,
     )  # fmt: skip
 
 
@@ -585,6 +601,27 @@ def _sized_rings(
             length = float(np.sum(np.linalg.norm(ring - np.roll(ring, 1, axis=0), axis=1)))
             counts[j] = max(counts[j], math.ceil(samples_per_px * length))
     return _ring_layout(fiducial, [int(n) for n in np.clip(counts, 16, 2048)])
+
+
+def _systematic_rad2(
+    cameras: Sequence[CameraLike],
+    rings: _Rings,
+    centre: FloatArray,
+    normal: FloatArray,
+    systematic_px: float,
+) -> FloatArray:
+    """The covariance (2, 2) a shared edge error of ``systematic_px`` adds to the tilt."""
+    if not systematic_px > 0.0:
+        return np.zeros((2, 2))
+    outer = _plate_points(_ring_layout_outer(rings), centre, np.eye(3), _plane_of(normal))
+    radii = [
+        float(np.mean(np.linalg.norm(_project(c, outer) - _project(c, centre), axis=1)))
+        for c in cameras
+    ]
+    radius = float(np.mean(radii))
+    if not radius > 0.0:
+        return np.full((2, 2), np.inf)
+    return (systematic_px / radius) ** 2 * np.eye(2)
 
 
 def _tilt_basis(normal: FloatArray) -> FloatArray:
@@ -669,6 +706,7 @@ def _measure_by_edges(
     tolerance_rad: float,
     max_lag: int,
     jackknife: bool,
+    systematic_px: float,
 ) -> PlateNormal:
     tilt = _tilt_basis(normal0)
     x = np.zeros(_N_PARAMS)
@@ -718,6 +756,7 @@ def _measure_by_edges(
         ]
         jack = _jackknife_covariance(jac, residual[inlier], arcs)
         covariance = jack[3:, 3:] if jackknife else full[3:, 3:]
+        covariance = covariance + _systematic_rad2(cameras, rings, centre, normal, systematic_px)
     rms = math.sqrt(float(np.mean(residual[inlier] ** 2)))
     n_points = int(residual.size)
     return _finish(
