@@ -28,8 +28,9 @@ Then, with the noise measured above at full resolution (the triangulated centre'
 axis, the normal's per tilt component), the poses needed to find a hidden wrist (joint 5)
 offset or tool rotation at 5 sigma from the position alone and from position and orientation
 (one-parameter Fisher information over the mission's poses, in order, cycling:
-:mod:`kvres_core.orientation_evidence`). Last, the HIPS Table I analogue on a rendered lab
-session (``--lab-poses``, 0 skips it): the triad's orientation errors against each plate's
+:mod:`kvres_core.orientation_evidence`), and the ratio of the information per pose with and
+without orientation (how many times fewer poses reach the same significance). Last, the HIPS
+Table I analogue on a rendered lab session (``--lab-poses``, 0 skips it): the triad's orientation errors against each plate's
 rings alone (:func:`kvres_core.orientation_table.plate_table_one`), through the pipeline.
 """
 
@@ -199,9 +200,9 @@ def print_table(rows: list[Row], score: bool) -> None:
 
 
 POWER_CAUSES = (
-    ("joint_offset[5]", "wrist (joint 5) offset", 0.3),
-    ("tool_rotation[x]", "tool rotation about x", 0.3),
-    ("tool_rotation[y]", "tool rotation about y", 0.3),
+    ("joint_offset[5]", "wrist (joint 5) offset", 0.1),
+    ("tool_rotation[x]", "tool rotation about x", 0.1),
+    ("tool_rotation[y]", "tool rotation about y", 0.1),
 )
 Z_FOUND = 5.0
 
@@ -246,7 +247,8 @@ def print_power(rows: list[Row], dataset: Dataset, fiducial: Fiducial) -> None:
         f"{np.degrees(normal_sigma):.2f} deg per tilt component\n"
     )
     print(
-        "| hidden effect | size deg | poses to 5 sigma, position | position + orientation | ratio |"
+        "| hidden effect | size deg | poses to 5 sigma, position | position + orientation "
+        "| information ratio |"
     )
     print("|---|---|---|---|---|")
     for k, (_, label, value_deg) in enumerate(POWER_CAUSES):
@@ -254,7 +256,9 @@ def print_power(rows: list[Row], dataset: Dataset, fiducial: Fiducial) -> None:
         info_p = np.sum(dp[..., k] ** 2, axis=1) / position_sigma**2
         info_n = np.sum(np.einsum("pij,pj->pi", tangent, dn[..., k]) ** 2, axis=1) / normal_sigma**2
         n_p, n_po = _poses_needed(info_p, value), _poses_needed(info_p + info_n, value)
-        ratio = f"{int(n_p) / int(n_po):.0f} x" if n_p.isdigit() and n_po.isdigit() else "-"
+        # poses needed for a given significance scale as 1 / information per pose
+        total_p, total_po = float(np.sum(info_p)), float(np.sum(info_p + info_n))
+        ratio = f"{total_po / total_p:.2f} x" if total_p > 1e-12 * total_po else "position: none"
         print(f"| {label} | {value_deg} | {n_p} | {n_po} | {ratio} |")
 
 
