@@ -30,8 +30,9 @@ offset or tool rotation at 5 sigma from the position alone and from position and
 (one-parameter Fisher information over the mission's poses, in order, cycling:
 :mod:`kvres_core.orientation_evidence`), and the ratio of the information per pose with and
 without orientation (how many times fewer poses reach the same significance). Last, the HIPS
-Table I analogue on a rendered lab session (``--lab-poses``, 0 skips it): the triad's orientation errors against each plate's
-rings alone (:func:`kvres_core.orientation_table.plate_table_one`), through the pipeline.
+Table I analogue on a rendered lab session (``--lab-poses``, 0 skips it): the triad's
+orientation errors against each plate's rings alone
+(:func:`kvres_core.orientation_table.plate_table_one`), through the pipeline.
 """
 
 from __future__ import annotations
