@@ -47,10 +47,22 @@ import numpy.typing as npt
 from scipy import ndimage, optimize
 
 from kvres_core._checks import as_float_array
+from kvres_core._ring_geometry import (
+    Edges,
+    Rings,
+    locate_all,
+    outward_normals,
+    plate_points,
+    pose,
+    project,
+    ring_layout,
+    ring_layout_outer,
+    tilt_basis,
+    view_angle,
+)
 from kvres_core.fiducials import Fiducial, plane_basis
 from kvres_core.orientation import azimuth_elevation
 from kvres_core.template import CameraLike
-from kvres_core.transforms import matrix_from_rotvec
 
 __all__ = [
     "DEFAULT_MAX_STDERR_DEG",
@@ -82,8 +94,6 @@ DEFAULT_MAX_STDERR_DEG = 2.5
 """Tilts less certain than this (half the IDD's 5-degree specification) are not observable."""
 
 _N_PARAMS = 5
-_SECTORS = 8
-_MM = 1e-3
 
 
 @dataclass(frozen=True, eq=False)
@@ -146,30 +156,6 @@ class PlateNormal:
     rounds: int
 
 
-@dataclass(frozen=True)
-class _Rings:
-    """The plate's ring points in its own plane: offsets (M, 2) in metres, with per point the
-    ring index, polarity and arc (ring index * 100 + sector), plus the index of the outer
-    ring."""
-
-    offsets_m: FloatArray
-    ring_index: npt.NDArray[np.int64]
-    polarity: FloatArray
-    arc: npt.NDArray[np.int64]
-    outer: int
-
-
-@dataclass(frozen=True)
-class _Edges:
-    """Edge points located in one image: the projected points, their outward normals, the
-    found edges, and which were found."""
-
-    uv: FloatArray
-    normal: FloatArray
-    edge_uv: FloatArray
-    valid: BoolArray
-
-
 def _failed(name: str, reason: str) -> PlateNormal:
     nan3, nan2 = np.full(3, np.nan), np.full(2, np.nan)
     return PlateNormal(
@@ -194,192 +180,20 @@ def _failed(name: str, reason: str) -> PlateNormal:
     )
 
 
-def _ring_layout(
-    fiducial: Fiducial, points_per_ring: Sequence[int], sectors: int = _SECTORS
-) -> _Rings:
-    parts, index, polarity, arc = [], [], [], []
-    for j, (ring, n) in enumerate(zip(fiducial.rings, points_per_ring, strict=True)):
-        k = np.arange(n)
-        t = 2.0 * np.pi * k / n
-        parts.append(ring.radius_m * np.stack([np.cos(t), np.sin(t)], axis=1))
-        index.append(np.full(n, j, dtype=np.int64))
-        polarity.append(np.full(n, float(ring.polarity)))
-        arc.append(100 * j + (k * sectors) // n)
-    outer = int(np.argmax([ring.radius_m for ring in fiducial.rings]))
-    return _Rings(
-        np.concatenate(parts),
-        np.concatenate(index),
-        np.concatenate(polarity),
-        np.concatenate(arc).astype(np.int64),
-        outer,
-    )
-
-
-def _plate_points(
-    rings: _Rings, centre: FloatArray, rotation: FloatArray, basis: FloatArray
-) -> FloatArray:
-    """Ring points in the rover frame: centre + R (x u + y v), (u, v) the starting plane."""
-    in_plane = rings.offsets_m @ basis
-    return np.asarray(centre + in_plane @ rotation.T, dtype=np.float64)
-
-
-def _pose(
-    x: FloatArray, centre0: FloatArray, tilt_basis: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    """Centre and rotation of the parameter vector (dx, dy, dz in mm; tilt a, b in rad)."""
-    rotation = matrix_from_rotvec(x[3] * tilt_basis[0] + x[4] * tilt_basis[1])
-    return centre0 + _MM * x[:3], np.asarray(rotation, dtype=np.float64)
-
-
-def _project(camera: CameraLike, points: FloatArray) -> FloatArray:
-    with np.errstate(invalid="ignore", divide="ignore"):
-        uv, _ = camera.project(points)
-    return np.asarray(uv, dtype=np.float64)
-
-
-def _outward_normals(uv: FloatArray, rings: _Rings, centre_uv: FloatArray) -> FloatArray:
-    """Unit normals of the projected ring curves, pointing away from the centre."""
-    normals = np.zeros_like(uv)
-    for j in np.unique(rings.ring_index):
-        rows = np.flatnonzero(rings.ring_index == j)
-        ring = uv[rows]
-        tangent = np.roll(ring, -1, axis=0) - np.roll(ring, 1, axis=0)
-        normal = np.stack([tangent[:, 1], -tangent[:, 0]], axis=1)
-        normal /= np.linalg.norm(normal, axis=1, keepdims=True)
-        flip = np.sum(normal * (ring - centre_uv), axis=1) < 0.0
-        normal[flip] *= -1.0
-        normals[rows] = normal
-    return normals
-
-
-def _locate_edges(
-    image: FloatArray,
-    uv: FloatArray,
-    normal: FloatArray,
-    polarity: FloatArray,
-    *,
-    half_width_px: float,
-    edge_offset_px: float,
-    step_px: float = 0.05,
-) -> tuple[FloatArray, BoolArray, FloatArray]:
-    """Signed offset along ``normal`` of each point's edge, whether one was found, and the
-    squared width of the step's peak (its variance, were it a Gaussian).
-
-    The step ``-polarity (I(s + e) - I(s - e))`` (bright inside for polarity +1) is sampled
-    for s in [-half_width_px, half_width_px] and its peak refined by a parabola; a peak on
-    the grid's end or not positive is no edge.
-    """
-    s = np.arange(-half_width_px, half_width_px + 0.5 * step_px, step_px)
-    along = s[None, :, None] * normal[:, None, :]
-    outside = uv[:, None, :] + along + edge_offset_px * normal[:, None, :]
-    inside = uv[:, None, :] + along - edge_offset_px * normal[:, None, :]
-    both = np.concatenate([outside, inside], axis=1)
-    coords = np.stack([both[..., 1].ravel(), both[..., 0].ravel()])
-    values = ndimage.map_coordinates(image, coords, order=1, mode="nearest").reshape(
-        uv.shape[0], 2, s.size
-    )
-    step = -polarity[:, None] * (values[:, 0] - values[:, 1])
-    best = np.argmax(step, axis=1)
-    rows = np.arange(uv.shape[0])
-    peak = step[rows, best]
-    valid = (best > 0) & (best < s.size - 1) & (peak > 0.0)
-    lo = step[rows, np.clip(best - 1, 0, s.size - 1)]
-    hi = step[rows, np.clip(best + 1, 0, s.size - 1)]
-    curvature = lo - 2.0 * peak + hi
-    with np.errstate(invalid="ignore", divide="ignore"):
-        shift = np.where(curvature < 0.0, 0.5 * (lo - hi) / curvature, 0.0)
-    offset = s[best] + np.clip(shift, -1.0, 1.0) * step_px
-    strong = peak >= 0.25 * np.median(peak[valid]) if np.any(valid) else valid
-    with np.errstate(invalid="ignore", divide="ignore"):
-        width2 = np.where(curvature < 0.0, -peak * step_px**2 / curvature, np.nan)
-    return np.asarray(offset, dtype=np.float64), valid & strong, np.asarray(width2)
-
-
-def _blur_shift(uv: FloatArray, rings: _Rings, blur2_px2: float) -> FloatArray:
-    """Outward correction of edges found on a blurred curve: ``blur^2 / (2 rho)``.
-
-    Blur pulls the steepest point of a curved edge towards its centre of curvature by about
-    ``sigma^2 / (2 rho)`` (rho the local radius of curvature): more at the ends of a
-    foreshortened ring's major axis than at its minor axis, which would make the ring look
-    rounder, the plate more face-on, than it is. ``blur2_px2`` is the variance of the step
-    profile's peak, which holds the image's blur and the step's own width.
-    """
-    shift = np.zeros(uv.shape[0])
-    if not np.isfinite(blur2_px2):
-        return shift
-    for j in np.unique(rings.ring_index):
-        rows = np.flatnonzero(rings.ring_index == j)
-        ring = uv[rows]
-        d1 = 0.5 * (np.roll(ring, -1, axis=0) - np.roll(ring, 1, axis=0))
-        d2 = np.roll(ring, -1, axis=0) - 2.0 * ring + np.roll(ring, 1, axis=0)
-        cross = np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
-        speed = np.linalg.norm(d1, axis=1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            rho = np.where(cross > 0.0, speed**3 / cross, np.inf)
-        shift[rows] = blur2_px2 / (2.0 * rho)
-    return shift
-
-
-def _view_angle(camera: CameraLike, centre: FloatArray, normal: FloatArray) -> float:
-    uv = _project(camera, centre)
-    if not np.all(np.isfinite(uv)):
-        return math.nan
-    origin, _ = camera.unproject(uv)
-    to_camera = np.asarray(origin, dtype=np.float64) - centre
-    cos_angle = float(np.dot(to_camera, normal) / np.linalg.norm(to_camera))
-    return math.acos(min(1.0, max(-1.0, cos_angle)))
-
-
-def _locate_all(
-    images: Sequence[FloatArray],
-    cameras: Sequence[CameraLike],
-    rings: _Rings,
-    centre: FloatArray,
-    rotation: FloatArray,
-    basis: FloatArray,
-    edge_offset_px: float,
-) -> list[_Edges]:
-    points = _plate_points(rings, centre, rotation, basis)
-    out = []
-    for image, camera in zip(images, cameras, strict=True):
-        uv = _project(camera, points)
-        centre_uv = _project(camera, centre)
-        normal = _outward_normals(uv, rings, centre_uv)
-        radii = [
-            float(np.mean(np.linalg.norm(uv[rings.ring_index == j] - centre_uv, axis=1)))
-            for j in range(int(rings.ring_index.max()) + 1)
-        ]
-        gaps = np.diff(sorted([0.0, *radii]))
-        half_width = float(np.clip(0.45 * gaps.min() - 0.5 * edge_offset_px, 0.5, 2.0))
-        offset, valid, width2 = _locate_edges(
-            image,
-            uv,
-            normal,
-            rings.polarity,
-            half_width_px=half_width,
-            edge_offset_px=edge_offset_px,
-        )
-        valid &= np.all(np.isfinite(uv), axis=1)
-        if np.any(valid):
-            offset = offset + _blur_shift(uv, rings, float(np.nanmedian(width2[valid])))
-        out.append(_Edges(uv, normal, uv + offset[:, None] * normal, valid))
-    return out
-
-
 def _residuals(
     x: FloatArray,
     cameras: Sequence[CameraLike],
-    edges: Sequence[_Edges],
-    rings: _Rings,
+    edges: Sequence[Edges],
+    rings: Rings,
     centre0: FloatArray,
     tilt_basis: FloatArray,
     basis: FloatArray,
 ) -> FloatArray:
-    centre, rotation = _pose(x, centre0, tilt_basis)
-    points = _plate_points(rings, centre, rotation, basis)
+    centre, rotation = pose(x, centre0, tilt_basis)
+    points = plate_points(rings, centre, rotation, basis)
     parts = []
     for camera, edge in zip(cameras, edges, strict=True):
-        uv = _project(camera, points)[edge.valid]
+        uv = project(camera, points)[edge.valid]
         parts.append(np.sum(edge.normal[edge.valid] * (uv - edge.edge_uv[edge.valid]), axis=1))
     return np.concatenate(parts)
 
@@ -449,13 +263,13 @@ class _Limits:
 
 
 def _observability(
-    view_angle: FloatArray, radius_px: FloatArray, stderr_rad: float, limits: _Limits
+    view_angles: FloatArray, radius_px: FloatArray, stderr_rad: float, limits: _Limits
 ) -> str:
-    if not np.all(np.isfinite(view_angle)) or float(np.mean(view_angle)) < math.radians(
+    if not np.all(np.isfinite(view_angles)) or float(np.mean(view_angles)) < math.radians(
         limits.min_view_angle_deg
     ):
         return (
-            f"the plate is too face-on (view angles {np.degrees(view_angle).round(1).tolist()} "
+            f"the plate is too face-on (view angles {np.degrees(view_angles).round(1).tolist()} "
             f"deg < {limits.min_view_angle_deg} deg)"
         )
     if np.nanmin(radius_px) < limits.min_radius_px:
@@ -585,10 +399,10 @@ def _sized_rings(
     centre: FloatArray,
     basis: FloatArray,
     samples_per_px: float,
-) -> _Rings | None:
+) -> Rings | None:
     """Ring points enough for the larger of the two images' projected circumferences."""
-    coarse = _ring_layout(fiducial, [16] * len(fiducial.rings))
-    points = _plate_points(coarse, centre, np.eye(3), basis)
+    coarse = ring_layout(fiducial, [16] * len(fiducial.rings))
+    points = plate_points(coarse, centre, np.eye(3), basis)
     counts = np.full(len(fiducial.rings), 16)
     for camera in cameras:
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -600,12 +414,12 @@ def _sized_rings(
             ring = uv[coarse.ring_index == j]
             length = float(np.sum(np.linalg.norm(ring - np.roll(ring, 1, axis=0), axis=1)))
             counts[j] = max(counts[j], math.ceil(samples_per_px * length))
-    return _ring_layout(fiducial, [int(n) for n in np.clip(counts, 16, 2048)])
+    return ring_layout(fiducial, [int(n) for n in np.clip(counts, 16, 2048)])
 
 
 def _systematic_rad2(
     cameras: Sequence[CameraLike],
-    rings: _Rings,
+    rings: Rings,
     centre: FloatArray,
     normal: FloatArray,
     systematic_px: float,
@@ -613,9 +427,9 @@ def _systematic_rad2(
     """The covariance (2, 2) a shared edge error of ``systematic_px`` adds to the tilt."""
     if not systematic_px > 0.0:
         return np.zeros((2, 2))
-    outer = _plate_points(_ring_layout_outer(rings), centre, np.eye(3), _plane_of(normal))
+    outer = plate_points(ring_layout_outer(rings), centre, np.eye(3), tilt_basis(normal))
     radii = [
-        float(np.mean(np.linalg.norm(_project(c, outer) - _project(c, centre), axis=1)))
+        float(np.mean(np.linalg.norm(project(c, outer) - project(c, centre), axis=1)))
         for c in cameras
     ]
     radius = float(np.mean(radii))
@@ -624,14 +438,10 @@ def _systematic_rad2(
     return (systematic_px / radius) ** 2 * np.eye(2)
 
 
-def _tilt_basis(normal: FloatArray) -> FloatArray:
-    return np.stack(plane_basis(normal))
-
-
 def _finish(
     fiducial: Fiducial,
     cameras: Sequence[CameraLike],
-    rings: _Rings,
+    rings: Rings,
     centre: FloatArray,
     normal: FloatArray,
     covariance: FloatArray,
@@ -639,12 +449,12 @@ def _finish(
     stats: tuple[float, int, int, int],
     limits: _Limits,
 ) -> PlateNormal:
-    view = np.array([_view_angle(camera, centre, normal) for camera in cameras])
+    view = np.array([view_angle(camera, centre, normal) for camera in cameras])
     radius = np.zeros(2)
-    outer = _plate_points(_ring_layout_outer(rings), centre, np.eye(3), _plane_of(normal))
+    outer = plate_points(ring_layout_outer(rings), centre, np.eye(3), tilt_basis(normal))
     for c, camera in enumerate(cameras):
-        uv = _project(camera, outer)
-        radius[c] = float(np.mean(np.linalg.norm(uv - _project(camera, centre), axis=1)))
+        uv = project(camera, outer)
+        radius[c] = float(np.mean(np.linalg.norm(uv - project(camera, centre), axis=1)))
     stderr = math.sqrt(max(float(np.trace(covariance)) / 2.0, 0.0))
     if np.all(np.isfinite(covariance)):
         j = _angles_jacobian(normal, tangent)
@@ -676,26 +486,11 @@ def _finish(
     )
 
 
-def _ring_layout_outer(rings: _Rings) -> _Rings:
-    keep = rings.ring_index == rings.outer
-    return _Rings(
-        rings.offsets_m[keep],
-        rings.ring_index[keep],
-        rings.polarity[keep],
-        rings.arc[keep],
-        rings.outer,
-    )
-
-
-def _plane_of(normal: FloatArray) -> FloatArray:
-    return np.stack(plane_basis(normal))
-
-
 def _measure_by_edges(
     images: Sequence[FloatArray],
     cameras: Sequence[CameraLike],
     fiducial: Fiducial,
-    rings: _Rings,
+    rings: Rings,
     centre0: FloatArray,
     normal0: FloatArray,
     basis: FloatArray,
@@ -708,13 +503,13 @@ def _measure_by_edges(
     jackknife: bool,
     systematic_px: float,
 ) -> PlateNormal:
-    tilt = _tilt_basis(normal0)
+    tilt = tilt_basis(normal0)
     x = np.zeros(_N_PARAMS)
-    edges: list[_Edges] = []
+    edges: list[Edges] = []
     rounds = 0
     for rounds in range(1, max_rounds + 1):  # noqa: B007 - the count is reported
-        centre, rotation = _pose(x, centre0, tilt)
-        edges = _locate_all(images, cameras, rings, centre, rotation, basis, edge_offset_px)
+        centre, rotation = pose(x, centre0, tilt)
+        edges = locate_all(images, cameras, rings, centre, rotation, basis, edge_offset_px)
         n_valid = sum(int(np.count_nonzero(e.valid)) for e in edges)
         if n_valid < 4 * _N_PARAMS or any(np.count_nonzero(e.valid) < 8 for e in edges):
             return _failed(fiducial.name, f"too few ring edges were found ({n_valid})")
@@ -728,7 +523,7 @@ def _measure_by_edges(
         x = np.asarray(fit.x, dtype=np.float64)
         if moved < tolerance_rad:
             break
-    centre, rotation = _pose(x, centre0, tilt)
+    centre, rotation = pose(x, centre0, tilt)
     normal = rotation @ normal0
     tangent = np.stack([rotation @ tilt[0], rotation @ tilt[1]])
     args = (cameras, edges, rings, centre0, tilt, basis)
@@ -769,7 +564,7 @@ def _measure_by_score(
     images: Sequence[FloatArray],
     cameras: Sequence[CameraLike],
     fiducial: Fiducial,
-    rings: _Rings,
+    rings: Rings,
     centre0: FloatArray,
     normal0: FloatArray,
     basis: FloatArray,
@@ -777,16 +572,16 @@ def _measure_by_score(
     *,
     edge_offset_px: float = 1.0,
 ) -> PlateNormal:
-    tilt = _tilt_basis(normal0)
+    tilt = tilt_basis(normal0)
     contrast = [max(float(np.percentile(img, 95) - np.percentile(img, 5)), 1e-9) for img in images]
 
     def negative_score(x: FloatArray) -> float:
-        centre, rotation = _pose(x, centre0, tilt)
-        points = _plate_points(rings, centre, rotation, basis)
+        centre, rotation = pose(x, centre0, tilt)
+        points = plate_points(rings, centre, rotation, basis)
         total = 0.0
         for image, camera, scale in zip(images, cameras, contrast, strict=True):
-            uv = _project(camera, points)
-            normal = _outward_normals(uv, rings, _project(camera, centre))
+            uv = project(camera, points)
+            normal = outward_normals(uv, rings, project(camera, centre))
             inside = uv - edge_offset_px * normal
             outside = uv + edge_offset_px * normal
             both = np.concatenate([inside, outside])
@@ -805,7 +600,7 @@ def _measure_by_score(
         method="Nelder-Mead",
         options={"initial_simplex": simplex, "xatol": 1e-5, "fatol": 1e-7, "maxiter": 2000},
     )
-    centre, rotation = _pose(np.asarray(fit.x, dtype=np.float64), centre0, tilt)
+    centre, rotation = pose(np.asarray(fit.x, dtype=np.float64), centre0, tilt)
     normal = rotation @ normal0
     tangent = np.stack([rotation @ tilt[0], rotation @ tilt[1]])
     nan = np.full((2, 2), np.nan)
