@@ -32,7 +32,8 @@ offset or tool rotation at 5 sigma from the position alone and from position and
 without orientation (how many times fewer poses reach the same significance). Last, the HIPS
 Table I analogue on a rendered lab session (``--lab-poses``, 0 skips it): the triad's
 orientation errors against each plate's rings alone
-(:func:`kvres_core.orientation_table.plate_table_one`), through the pipeline.
+(:func:`kvres_core.orientation_table.plate_table_one`), through the pipeline. And plates drawn
+at set view angles from face-on (``--drawn`` per angle, 0 skips), which the missions lack.
 """
 
 from __future__ import annotations
@@ -54,7 +55,7 @@ from kvres_core.arm import forward_kinematics
 from kvres_core.dataset import Dataset, read_dataset, read_image
 from kvres_core.detect import detect_fiducial
 from kvres_core.ellipse_normal import ellipse_normal
-from kvres_core.fiducials import Fiducial, plane_basis
+from kvres_core.fiducials import Fiducial, mbcp, plane_basis
 from kvres_core.orientation import azimuth_elevation
 from kvres_core.orientation_evidence import detection_z, pose_jacobians
 from kvres_core.orientation_table import plate_table_one
@@ -299,6 +300,54 @@ def print_lab_table(root: Path, *, poses: int, seed: int) -> None:
             print(f"| {name} | {label} | {row[count]} | " + " | ".join(cells) + " |")
 
 
+DRAWN_ANGLES_DEG = (3.0, 8.0, 13.0, 18.0, 30.0, 50.0)
+
+
+def print_drawn(per_angle: int, seed: int) -> None:
+    """Plates drawn by ``tests/fiducial_scenes.py`` (a hazcam-like CAHV pair, 10 cm baseline,
+    0.8 m, shot and read noise) at set view angles, face-on ones included, which the simulated
+    missions do not have: median error of the shipped method and the baseline, share flagged
+    observable, and the median error over the observable ones."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from tests.fiducial_scenes import add_noise, hazcam, perturb_pose, plate_pose, render
+
+    fiducial = mbcp()
+    left, right = hazcam(c=(0.0, -0.05, 0.0)), hazcam(c=(0.0, 0.05, 0.0))
+    rng = np.random.default_rng(seed)
+    print("\nDrawn plates (tests/fiducial_scenes.py), full resolution:\n")
+    print("| view deg | plates | rings (edges) median deg | ellipse (OpenCV) median deg "
+          "| observable | observable median deg |")  # fmt: skip
+    print("|---|---|---|---|---|---|")
+    for angle in DRAWN_ANGLES_DEG:
+        errors, base_errors, observable = [], [], []
+        for _ in range(per_angle):
+            uv = (512.0 + rng.uniform(-100, 100), 600.0 + rng.uniform(-60, 60))
+            T = plate_pose(left, uv=uv, distance_m=0.8, view_angle_deg=angle, rng=rng)
+            images = [add_noise(render(c, [fiducial], T, rng=rng), rng) for c in (left, right)]
+            start = perturb_pose(T, rng, translation_m=0.002, rotation_rad=math.radians(2.0))
+            truth = T[:3, :3] @ fiducial.unit_normal
+            n0 = start[:3, :3] @ fiducial.unit_normal
+            templates = [build_template(fiducial, start, c) for c in (left, right)]
+            found = [detect_fiducial(i, t) for i, t in zip(images, templates, strict=True)]
+            if not all(f.ok for f in found):
+                continue
+            tri = triangulate(left, right, found[0].detected_uv, found[1].detected_uv)
+            shipped = measure_plate_normal(
+                images, [left, right], fiducial, centre_in_rover=tri.points, normal_in_rover=n0
+            )
+            if not shipped.ok:
+                continue
+            errors.append(_angle_deg(shipped.normal_in_rover, truth))
+            observable.append(shipped.observable)
+            base = ellipse_normal(images, [left, right], templates, normal_in_rover=n0)
+            base_errors.append(_angle_deg(base, truth) if np.all(np.isfinite(base)) else math.nan)
+        seen = [e for e, o in zip(errors, observable, strict=True) if o]
+        print(
+            f"| {angle:.0f} (view of the left camera) | {len(errors)} | {_median(errors)} | "
+            f"{_median(base_errors)} | {100 * np.mean(observable):.0f} % | {_median(seen)} |"
+        )
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--poses", type=int, default=60, help="poses per resolution")
@@ -308,6 +357,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--error-deg", type=float, default=2.0)
     parser.add_argument("--no-score", dest="score", action="store_false")
     parser.add_argument("--lab-poses", type=int, default=18, help="lab session (0: none)")
+    parser.add_argument("--drawn", type=int, default=8, help="drawn plates per angle (0: none)")
     args = parser.parse_args(argv)
     root = Path(args.data) if args.data else Path(tempfile.mkdtemp(prefix="kvres-orient-"))
     rows: list[Row] = []
@@ -325,6 +375,8 @@ def main(argv: list[str] | None = None) -> int:
     print_power(rows, datasets["full"], datasets["full"].fiducials[0])
     if args.lab_poses:
         print_lab_table(root, poses=args.lab_poses, seed=args.seed)
+    if args.drawn:
+        print_drawn(args.drawn, args.seed)
     return 0
 
 
