@@ -1,7 +1,7 @@
 """The plate's measured normal against the truth, by view angle: rings fitted vs ellipse fits.
 
-    python benchmarks/bench_orientation.py [--poses 60] [--seed 15] [--data DIR] [--no-score]
-                                           [--lab-poses 18]
+    python benchmarks/bench_orientation.py [--poses 60] [--seed 15] [--data DIR] [--score]
+                                           [--lab-poses 18] [--drawn 8]
 
 Two simulated missions (``kvres_core.sim``, default nuisances), one at full and one at half
 resolution, ``--poses`` poses each, are rendered into ``--data`` (a temporary folder by
@@ -12,8 +12,8 @@ triangulated with the true camera models (so that the table measures the normal,
 camera models), and its normal is measured from that start by:
 
 1. ``rings (edges)``: :func:`kvres_core.plate_normal.measure_plate_normal`, the shipped method;
-2. ``rings (score)``: the same unknowns with the directed-edge score maximised (``--no-score``
-   skips it, the slowest);
+2. ``rings (score)``: the same unknowns with the directed-edge score maximised (only with
+   ``--score``: a simplex search, about ten times slower);
 3. ``ellipse (OpenCV)``: :func:`kvres_core.ellipse_normal.ellipse_normal`, the baseline.
 
 Rows: resolution and the view angle (the mean over the two cameras of the true angle between
@@ -355,7 +355,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--data", default=None, help="folder for the simulated datasets")
     parser.add_argument("--error-mm", type=float, default=2.0)
     parser.add_argument("--error-deg", type=float, default=2.0)
-    parser.add_argument("--no-score", dest="score", action="store_false")
+    parser.add_argument(
+        "--score", action="store_true", help="also the score-maximising variant (slow)"
+    )
     parser.add_argument("--lab-poses", type=int, default=18, help="lab session (0: none)")
     parser.add_argument("--drawn", type=int, default=8, help="drawn plates per angle (0: none)")
     args = parser.parse_args(argv)
