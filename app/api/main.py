@@ -16,6 +16,7 @@ from app.api.routes import (
     jobs,
     login,
     model_sets,
+    orientation,
     poses,
     refit,
     reviews,
@@ -39,6 +40,7 @@ for module in (
     jobs,
     images,
     analysis,
+    orientation,
     refit,
     diagnosis,
 ):

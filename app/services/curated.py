@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 from typing import Any
@@ -31,6 +32,7 @@ from app.models import (
     CameraModelSet,
     Dataset,
     Detection,
+    Orientation,
     Pose,
     Residual,
     Review,
@@ -49,7 +51,13 @@ from app.services.consensus import (
 from app.services.detections import near_boundary, shipped_rule
 from kvres_core import __version__
 
-__all__ = ["INCLUDED_AS", "Selection", "curated_selection", "selection_digest"]
+__all__ = [
+    "INCLUDED_AS",
+    "Selection",
+    "curated_selection",
+    "orientation_fields",
+    "selection_digest",
+]
 
 INCLUDED_AS = ("agreed_found", "adjudicated_found", "automatic")
 
@@ -130,7 +138,16 @@ def _row(
         "reviews": reviews,
         "model_set": f"{model_set.name} v{model_set.version}",
         "detector_config": detection.detector_config,
+        **orientation_fields(detection.orientation),
     }
+
+
+def orientation_fields(row: Orientation | None) -> dict[str, Any]:
+    """The measured plate normal (rover frame) and its residual in degrees, of an observable
+    measurement (None otherwise): the export's orientations.csv (spec v1.1)."""
+    if row is None or not row.observable or row.normal is None or row.angle_rad is None:
+        return {"normal": None, "orientation_deg": None}
+    return {"normal": row.normal, "orientation_deg": math.degrees(row.angle_rad)}
 
 
 def curated_selection(

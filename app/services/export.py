@@ -12,7 +12,9 @@ the accepted detections (its poses carry no images; the measurements cover them)
 ``manifest.json``: the policy, counts per consensus state (included and excluded), reviewers,
 model set, acceptance rule, code version, time and the SHA-256 of every other file. The export
 is made as its creator may see it: a reviewer's export hides others' verdicts on detections
-that reviewer did not judge.
+that reviewer did not judge; and, spec v1.1,
+``dataset/orientations.csv``: the measured plate normals of the exported detections where one
+was observable, with their orientation residual.
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ from app.services.audit import record_event
 from app.services.curated import curated_selection
 from kvres_core.camera import parse_model
 from kvres_core.dataset import Measurement, ModelSet, read_dataset, write_dataset
+from kvres_core.report import ORIENTATION_COLUMNS
 
 __all__ = [
     "EXPORT_COLUMNS",
@@ -106,6 +109,18 @@ def write_manifest(out: Path, manifest: dict[str, Any]) -> dict[str, Any]:
     return document
 
 
+def _write_orientations(rows: list[dict[str, Any]], path: Path) -> None:
+    with path.open("w", newline="", encoding="utf-8") as stream:
+        writer = csv.writer(stream, lineterminator="\n")
+        writer.writerow(ORIENTATION_COLUMNS)
+        for r in rows:
+            if r.get("normal") is not None and r.get("orientation_deg") is not None:
+                nx, ny, nz = (repr(float(v)) for v in r["normal"])
+                writer.writerow(
+                    [r["pose_id"], r["fiducial"], nx, ny, nz, repr(r["orientation_deg"])]
+                )
+
+
 def write_export(item: dict[str, Any]) -> dict[str, Any]:
     """Job work function: write the export files of ``item`` (rows, folder, source)."""
     out = Path(item["out_dir"])
@@ -165,6 +180,7 @@ def write_export(item: dict[str, Any]) -> dict[str, Any]:
             poses=poses,
             measurements=measurements,
         )
+        _write_orientations(rows, out / "dataset" / "orientations.csv")
         files.append("dataset/")
     write_manifest(out, item["manifest"])
     files.append(MANIFEST)

@@ -349,6 +349,7 @@
     focusBoth();
     renderTitle(d, index, context);
     renderDetails(d);
+    document.dispatchEvent(new CustomEvent("kvres:detection-opened", { detail: { id: d.id } }));
     renderHistory(d, pose.history);
     const mine = (d.reviews || []).find((r) => r.reviewer === me);
     $("comment").value = mine ? mine.comment : "";

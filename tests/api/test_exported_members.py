@@ -44,6 +44,7 @@ MODULES = [
     "app.services.ingest",
     "app.services.ingest_pds4",
     "app.services.jobs",
+    "app.services.orientation",
     "app.services.pipeline",
     "app.services.processing",
     "app.services.model_sets",

@@ -80,6 +80,7 @@ class LiveServer:
     dataset_id: int
     model_set_id: int
     admin: httpx.Client
+    data_dir: Path | None = None
 
     def api(self, path: str, **params: Any) -> Any:
         response = self.admin.get(f"{self.url}/api/v1{path}", params=params)
@@ -195,7 +196,7 @@ def live_server(
             json={"required_verdicts": 2, "review_all": True},
         )
         policy.raise_for_status()
-        yield LiveServer(url, dataset_id, model_set_id, admin)
+        yield LiveServer(url, dataset_id, model_set_id, admin, data_dir)
     finally:
         admin.close()
         server.terminate()
