@@ -68,6 +68,8 @@ def read_history(
             comment=w.comment,
             created_at=w.given_at,
         )
-        withdrawn = given.model_copy(update={"created_at": w.withdrawn_at, "kind": "withdrawn"})
+        withdrawn = ReviewEventOut.model_validate(
+            {**given.model_dump(), "created_at": w.withdrawn_at, "kind": "withdrawn"}
+        )
         events += [given, withdrawn]
     return sorted(events, key=lambda e: e.created_at)
