@@ -26,6 +26,7 @@ from app.core.errors import AppError, app_error_handler
 from app.core.middleware import ConcurrencyLimitMiddleware, SecurityHeadersMiddleware
 from app.core.throttle import LoginThrottle
 from app.jobs.base import JobContext
+from app.jobs.cluster import DaskExecutor, PathMap
 from app.jobs.kinds import JOB_KINDS
 from app.jobs.runner import JobRunner
 from app.web.pages import STATIC_DIR
@@ -58,7 +59,11 @@ async def _pool_timeout_handler(request: Request, exc: Exception) -> JSONRespons
 
 
 def make_executor(settings: Settings) -> Executor:
-    """The local pool of ``settings.workers`` processes (or threads)."""
+    """The local pool of ``settings.workers`` processes (or threads), or a Dask client."""
+    if settings.executor == "dask":
+        from app.jobs.cluster import make_dask_executor
+
+        return make_dask_executor(scheduler=settings.dask_scheduler, workers=settings.workers)
     if settings.executor == "thread":
         return ThreadPoolExecutor(settings.workers, thread_name_prefix="kvres-work")
     # Not fork: the server has threads, and forking a threaded process is unsafe.
@@ -80,14 +85,21 @@ def create_app(settings: Settings | None = None, *, executor: Executor | None = 
         engine = make_engine(url, pool_size=settings.database_pool_size)
         sessions = make_session_factory(engine)
         pool = executor or make_executor(settings)
+        # A Dask cluster heals itself (nannies restart workers, tasks run again elsewhere).
+        heals = executor is not None or isinstance(pool, DaskExecutor)
+        slots = pool.worker_slots() if isinstance(pool, DaskExecutor) else settings.workers
         runner = JobRunner(
             session_factory=sessions,
             executor=pool,
             kinds=JOB_KINDS,
-            context=JobContext(data_dir=settings.data_dir.resolve(), pipeline=settings.pipeline),
+            context=JobContext(
+                data_dir=settings.data_dir.resolve(),
+                pipeline=settings.pipeline,
+                worker_paths=PathMap.parse(settings.worker_paths),
+            ),
             poll_interval_s=settings.job_poll_interval_s,
-            max_in_flight=2 * settings.workers,
-            replace_executor=None if executor is not None else lambda: make_executor(settings),
+            max_in_flight=2 * max(slots, settings.workers),
+            replace_executor=None if heals else lambda: make_executor(settings),
         )
         app.state.settings = settings
         app.state.sessions = sessions

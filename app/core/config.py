@@ -21,6 +21,8 @@ from typing import Literal, Self
 from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from app.jobs.cluster import PathMap
+
 __all__ = ["SECRET_KEY_FILE", "Settings", "get_settings", "resolve_secret_key"]
 
 log = logging.getLogger(__name__)
@@ -52,8 +54,15 @@ class Settings(BaseSettings):
         A login ends this long after it began, or this long after its last request.
     workers : int
         Processes of the local job pool.
-    executor : {"process", "thread"}
-        The kind of local pool; ``thread`` is for tests and debugging.
+    executor : {"process", "thread", "dask"}
+        Where job items run: a local pool of processes (or threads, for tests and
+        debugging), or a Dask cluster (see app.jobs.cluster).
+    dask_scheduler : str, optional
+        With ``executor="dask"``: the scheduler's address (``tcp://host:8786``); None starts
+        a ``LocalCluster`` of ``workers`` processes.
+    worker_paths : str, optional
+        ``SERVER_PREFIX=WORKER_PREFIX`` pairs (comma-separated): where the workers see the
+        server's image and data folders (another mount point, or an fsspec URL for images).
     run_jobs : bool
         Whether the server starts the job runner (off for an API-only server).
     job_poll_interval_s : float
@@ -80,7 +89,9 @@ class Settings(BaseSettings):
     session_max_age_s: int = Field(default=7 * 24 * 3600, gt=0)
     session_idle_s: int = Field(default=8 * 3600, gt=0)
     workers: int = Field(default=2, ge=1, le=256)
-    executor: Literal["process", "thread"] = "process"
+    executor: Literal["process", "thread", "dask"] = "process"
+    dask_scheduler: str | None = None
+    worker_paths: str | None = None
     run_jobs: bool = True
     job_poll_interval_s: float = Field(default=0.5, gt=0)
     pipeline: str = "app.services.pipeline:safe_process_pose"
@@ -96,6 +107,11 @@ class Settings(BaseSettings):
                 f"KVRES_SECRET_KEY has {len(self.secret_key)} characters, "
                 f"expected at least {_MIN_KEY_CHARS}"
             )
+        return self
+
+    @model_validator(mode="after")
+    def _check_worker_paths(self) -> Self:
+        PathMap.parse(self.worker_paths)  # raises ValueError naming the bad entry
         return self
 
     @property

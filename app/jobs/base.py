@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from sqlalchemy.orm import Session
 
+from app.jobs.cluster import PathMap
 from app.models import Job
 
 __all__ = ["JobContext", "JobKind", "Plan", "StoreOutcome"]
@@ -16,10 +17,15 @@ __all__ = ["JobContext", "JobKind", "Plan", "StoreOutcome"]
 
 @dataclass(frozen=True)
 class JobContext:
-    """What plan/store functions may use besides the session: the data folder and options."""
+    """What plan/store functions may use besides the session: the data folder and options.
+
+    ``worker_paths`` maps the server's paths to the workers' (a plan puts the workers' paths
+    in the items it makes).
+    """
 
     data_dir: Path
     pipeline: str
+    worker_paths: PathMap = field(default_factory=PathMap)
 
 
 @dataclass(frozen=True)

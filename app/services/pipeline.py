@@ -42,7 +42,7 @@ import numpy as np
 from kvres_core.acceptance import BATCH_METRICS
 from kvres_core.arm import arm_from_dict
 from kvres_core.camera import CameraModel, parse_model
-from kvres_core.dataset import Measurement, ModelSet, Pose
+from kvres_core.dataset import Measurement, ModelSet, Pose, decode_image
 from kvres_core.errors import KVResError
 from kvres_core.fiducials import fiducials_from_json
 from kvres_core.pipeline import (
@@ -51,6 +51,7 @@ from kvres_core.pipeline import (
     DetectOptions,
     FiducialResult,
     PoseResult,
+    load_image,
     save_score_maps,
 )
 from kvres_core.pipeline import process_pose as run_pose
@@ -93,9 +94,35 @@ def _finite(value: float) -> float | None:
     return float(value) if math.isfinite(value) else None
 
 
-def _inputs(request: dict[str, Any]) -> tuple[Pose, list[Measurement], ModelSet]:
+def _image_path(text: str | None, urls: dict[Path, str]) -> Path | None:
+    """The image's path; an fsspec URL (``s3://...``) is kept in ``urls`` under a stand-in."""
+    if not text:
+        return None
+    if "://" not in text:
+        return Path(text)
+    stand_in = Path(f"/fsspec-url-{len(urls)}") / Path(text).name
+    urls[stand_in] = text
+    return stand_in
+
+
+def _url_loader(urls: dict[Path, str]) -> Callable[[Path], Any]:
+    def load(path: Path) -> Any:
+        url = urls.get(path)
+        if url is None:
+            return load_image(path)
+        import fsspec  # only where images are fsspec URLs
+
+        with fsspec.open(url, "rb") as source:
+            return decode_image(source.read(), name=url)
+
+    return load
+
+
+def _inputs(
+    request: dict[str, Any], urls: dict[Path, str]
+) -> tuple[Pose, list[Measurement], ModelSet]:
     pose_id = str(request["pose_id"])
-    images = [Path(request[k]) if request.get(k) else None for k in ("left_image", "right_image")]
+    images = [_image_path(request.get(k), urls) for k in ("left_image", "right_image")]
     pose = Pose(
         pose_id,
         int(request.get("sol") or 0),
@@ -168,7 +195,8 @@ def _detection(f: FiducialResult, maps: dict[Any, Any], config: dict[str, Any]) 
 
 def process_pose(request: dict[str, Any]) -> Outcome:
     """Detect every fiducial of one pose in both images, triangulate, judge, residual."""
-    pose, measurements, model_set = _inputs(request)
+    urls: dict[Path, str] = {}
+    pose, measurements, model_set = _inputs(request, urls)
     result: PoseResult = run_pose(
         pose,
         arm=arm_from_dict(request["arm"]),
@@ -176,6 +204,7 @@ def process_pose(request: dict[str, Any]) -> Outcome:
         model_set=model_set,
         measurements=measurements,
         spec_mm=float(request.get("spec_mm", 10.0)),
+        image_loader=_url_loader(urls) if urls else load_image,
     )
     if not result.fiducials:
         return {"error": result.reason, "detections": []}

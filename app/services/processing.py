@@ -97,6 +97,7 @@ def plan_detect(session: Session, job: Job, context: JobContext) -> Plan:
     )
     models = _models(model_set)
     score_dir = context.data_dir / "score_maps" / f"dataset_{dataset.id}"
+    to_worker = context.worker_paths.to_worker
     items = []
     for pose in poses:
         if pose.id in done_ids:
@@ -106,8 +107,8 @@ def plan_detect(session: Session, job: Job, context: JobContext) -> Plan:
             "pose_key": pose.pose_key,
             "resolution": pose.resolution,
             "joint_angles_rad": pose.joint_angles_rad,
-            "left_image": pose.left_image,
-            "right_image": pose.right_image,
+            "left_image": pose.left_image and to_worker(pose.left_image),
+            "right_image": pose.right_image and to_worker(pose.right_image),
             "roll_rad": pose.roll_rad,
             "pitch_rad": pose.pitch_rad,
             "measurements": pose.measurements,
@@ -115,7 +116,7 @@ def plan_detect(session: Session, job: Job, context: JobContext) -> Plan:
             "fiducials": dataset.fiducials,
             "models": models.get(pose.resolution, {}),
             "spec_mm": dataset.spec_mm,
-            "score_map_dir": str(score_dir.resolve()),
+            "score_map_dir": to_worker(str(score_dir.resolve())),
             "score_map_prefix": f"pose{pose.id}_set{model_set.id}",
         }
         items.append({"pose_id": pose.id, "pipeline": context.pipeline, "request": request})

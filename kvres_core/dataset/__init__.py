@@ -18,7 +18,7 @@ input (fixed key and column order, floats written with ``repr``).
 
 from __future__ import annotations
 
-from kvres_core.dataset._images import read_image, write_image
+from kvres_core.dataset._images import decode_image, read_image, write_image
 from kvres_core.dataset._read import read_dataset
 from kvres_core.dataset._types import (
     FORMAT_NAME,
@@ -42,6 +42,7 @@ __all__ = [
     "Pose",
     "Problem",
     "copy_unknown_files",
+    "decode_image",
     "read_dataset",
     "read_image",
     "write_dataset",

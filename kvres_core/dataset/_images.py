@@ -12,7 +12,7 @@ import numpy.typing as npt
 
 from kvres_core.errors import DatasetError
 
-__all__ = ["read_image", "write_image"]
+__all__ = ["decode_image", "read_image", "write_image"]
 
 
 def read_image(path: str | PathLike[str]) -> npt.NDArray[np.uint8] | npt.NDArray[np.uint16]:
@@ -26,12 +26,19 @@ def read_image(path: str | PathLike[str]) -> npt.NDArray[np.uint8] | npt.NDArray
     p = Path(path)
     if not p.is_file():
         raise DatasetError(f"{p}: image not found, expected an 8- or 16-bit grayscale PNG")
-    image = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+    return decode_image(p.read_bytes(), name=str(p))
+
+
+def decode_image(data: bytes, *, name: str) -> npt.NDArray[np.uint8] | npt.NDArray[np.uint16]:
+    """Decode the bytes of an 8- or 16-bit grayscale PNG; ``name`` is used in errors."""
+    image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
     if image is None:
-        raise DatasetError(f"{p}: cannot decode the image, expected an 8- or 16-bit grayscale PNG")
+        raise DatasetError(
+            f"{name}: cannot decode the image, expected an 8- or 16-bit grayscale PNG"
+        )
     if image.ndim != 2 or image.dtype not in (np.uint8, np.uint16):
         raise DatasetError(
-            f"{p}: image has shape {image.shape} and type {image.dtype}, "
+            f"{name}: image has shape {image.shape} and type {image.dtype}, "
             "expected an 8- or 16-bit grayscale image"
         )
     return cast("npt.NDArray[np.uint8] | npt.NDArray[np.uint16]", image)

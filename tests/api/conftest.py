@@ -56,6 +56,30 @@ def database_backend() -> Iterator[str]:
         _POSTGRES_ADMIN_URL.clear()
 
 
+@pytest.fixture(scope="session")
+def dask_scheduler() -> Iterator[str]:
+    """The address of an in-process LocalCluster of two one-thread workers (shared by tests)."""
+    from distributed import LocalCluster
+
+    with LocalCluster(
+        n_workers=2,
+        threads_per_worker=1,
+        processes=False,
+        protocol="tcp",
+        dashboard_address=None,
+        host="127.0.0.1",
+    ) as cluster:
+        yield cluster.scheduler_address
+
+
+@pytest.fixture(params=["thread", "dask"])
+def executor_changes(request: pytest.FixtureRequest) -> dict[str, object]:
+    """Settings that run job items in threads, or on the Dask cluster (one test each)."""
+    if request.param == "dask":
+        return {"executor": "dask", "dask_scheduler": request.getfixturevalue("dask_scheduler")}
+    return {"executor": "thread"}
+
+
 @pytest.fixture
 def settings(tmp_path: Path) -> Settings:
     return make_settings(tmp_path)

@@ -17,8 +17,8 @@ FAKE = "tests.api.fake_pipeline:process_pose"
 
 
 @pytest.fixture
-def settings(tmp_path: Path) -> Settings:
-    return make_settings(tmp_path, pipeline=FAKE, workers=1)
+def settings(tmp_path: Path, executor_changes: dict[str, object]) -> Settings:
+    return make_settings(tmp_path, pipeline=FAKE, workers=1, **executor_changes)
 
 
 @pytest.fixture
@@ -122,8 +122,11 @@ def test_retry_succeeded_job_conflicts(admin: TestClient, tmp_path: Path) -> Non
     )
 
 
-def test_failing_items_are_counted_listed_and_keep_the_others(tmp_path: Path) -> None:
-    settings = make_settings(tmp_path, pipeline="tests.api.fake_pipeline:broken")
+def test_failing_items_are_counted_listed_and_keep_the_others(
+    tmp_path: Path, executor_changes: dict[str, object]
+) -> None:
+    pipeline = "tests.api.fake_pipeline:broken"
+    settings = make_settings(tmp_path, pipeline=pipeline, **executor_changes)
     with TestClient(create_app(settings)) as client:
         make_user(client, "ada", role="admin")
         login(client, "ada")
@@ -166,8 +169,11 @@ def test_jobs_list_newest_first(admin: TestClient, tmp_path: Path) -> None:
     ]
 
 
-def test_poses_with_bad_data_are_counted_as_failures_and_listed(tmp_path: Path) -> None:
-    settings = make_settings(tmp_path, pipeline="tests.api.fake_pipeline:bad_data")
+def test_poses_with_bad_data_are_counted_as_failures_and_listed(
+    tmp_path: Path, executor_changes: dict[str, object]
+) -> None:
+    pipeline = "tests.api.fake_pipeline:bad_data"
+    settings = make_settings(tmp_path, pipeline=pipeline, **executor_changes)
     with TestClient(create_app(settings)) as client:
         make_user(client, "ada", role="admin")
         login(client, "ada")

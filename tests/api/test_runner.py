@@ -1,9 +1,9 @@
-"""The job runner on its own, with trivial work functions."""
+"""The job runner on its own, with trivial work functions, on threads and on a Dask cluster."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Callable, Iterator
+from concurrent.futures import Executor, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -51,7 +51,20 @@ def factory(tmp_path: Path) -> Iterator[sessionmaker[Session]]:
     engine.dispose()
 
 
-def _runner(factory: sessionmaker[Session], pool: ThreadPoolExecutor) -> JobRunner:
+@pytest.fixture(params=["thread", "dask"])
+def make_pool(request: pytest.FixtureRequest) -> Callable[[int], Executor]:
+    """Pools of n threads, or clients of the shared Dask cluster (its two workers)."""
+    if request.param == "thread":
+        return ThreadPoolExecutor
+    from distributed import Client
+
+    from app.jobs.cluster import DaskExecutor
+
+    address = request.getfixturevalue("dask_scheduler")
+    return lambda n: DaskExecutor(Client(address, set_as_default=False))
+
+
+def _runner(factory: sessionmaker[Session], pool: Executor) -> JobRunner:
     context = JobContext(data_dir=Path("."), pipeline="unused:unused")
     return JobRunner(
         session_factory=factory, executor=pool, kinds=KINDS, context=context, poll_interval_s=0.01
@@ -67,9 +80,11 @@ def _queue(factory: sessionmaker[Session], **params: Any) -> int:
         return job.id
 
 
-def test_run_next_runs_every_item_and_sums_up(factory: sessionmaker[Session]) -> None:
+def test_run_next_runs_every_item_and_sums_up(
+    factory: sessionmaker[Session], make_pool: Callable[[int], Executor]
+) -> None:
     job_id = _queue(factory, n=5)
-    with ThreadPoolExecutor(2) as pool:
+    with make_pool(2) as pool:
         assert _runner(factory, pool).run_next() == job_id
         assert _runner(factory, pool).run_next() is None
     with factory() as session:
@@ -82,10 +97,10 @@ def test_run_next_runs_every_item_and_sums_up(factory: sessionmaker[Session]) ->
 
 
 def test_store_error_fails_the_job_and_leaves_the_database_usable(
-    factory: sessionmaker[Session],
+    factory: sessionmaker[Session], make_pool: Callable[[int], Executor]
 ) -> None:
     job_id = _queue(factory, n=4, explode_at=9)
-    with ThreadPoolExecutor(1) as pool:
+    with make_pool(1) as pool:
         _runner(factory, pool).run_next()
     with factory() as session:
         job = session.get_one(Job, job_id)
@@ -96,13 +111,15 @@ def test_store_error_fails_the_job_and_leaves_the_database_usable(
         assert sorted(r.name for r in session.scalars(select(Rig))) == ["after", "r0", "r1", "r2"]
 
 
-def test_resume_interrupted_requeues_running_jobs(factory: sessionmaker[Session]) -> None:
+def test_resume_interrupted_requeues_running_jobs(
+    factory: sessionmaker[Session], make_pool: Callable[[int], Executor]
+) -> None:
     job_id = _queue(factory, n=3)
     with factory() as session:
         session.get_one(Job, job_id).status = "running"
         session.add(Rig(name="r0", description="0"))
         session.commit()
-    with ThreadPoolExecutor(1) as pool:
+    with make_pool(1) as pool:
         runner = _runner(factory, pool)
         assert runner.resume_interrupted() == [job_id]
         runner.run_next()
@@ -112,13 +129,15 @@ def test_resume_interrupted_requeues_running_jobs(factory: sessionmaker[Session]
         assert len(list(session.scalars(select(Rig)))) == 3
 
 
-def test_unknown_kind_fails_the_job(factory: sessionmaker[Session]) -> None:
+def test_unknown_kind_fails_the_job(
+    factory: sessionmaker[Session], make_pool: Callable[[int], Executor]
+) -> None:
     with factory() as session:
         job = Job(kind="nothing", params={})
         session.add(job)
         session.commit()
         job_id = job.id
-    with ThreadPoolExecutor(1) as pool:
+    with make_pool(1) as pool:
         _runner(factory, pool).run_next()
     with factory() as session:
         failed = session.get_one(Job, job_id)
