@@ -15,9 +15,11 @@ images may be mapped to fsspec URLs (``/srv/kvres/images=s3://bucket/images``).
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import threading
 from collections.abc import Callable
-from concurrent.futures import Executor, Future
+from concurrent.futures import Executor, Future, InvalidStateError
 from dataclasses import dataclass
 from typing import Any, ParamSpec, TypeVar
 
@@ -71,6 +73,10 @@ class PathMap:
 class DaskExecutor(Executor):
     """Submits to a ``distributed.Client``; owns the client (and the local cluster, if any).
 
+    Each result is fetched as soon as its task ends and the task is then released, so a
+    finished task's result does not stay in a worker's memory (where a later death of that
+    worker would make the scheduler compute it again).
+
     Parameters
     ----------
     client : distributed.Client
@@ -81,7 +87,8 @@ class DaskExecutor(Executor):
     def __init__(self, client: Any, cluster: Any = None) -> None:
         self._client = client
         self._cluster = cluster
-        self._executor: Executor = client.get_executor(pure=False)
+        self._tasks: set[Any] = set()
+        self._lock = threading.Lock()
         self._closed = False
 
     @property
@@ -99,15 +106,51 @@ class DaskExecutor(Executor):
         return max(1, sum(threads.values()))
 
     def submit(self, fn: Callable[_P, _T], /, *args: _P.args, **kwargs: _P.kwargs) -> Future[_T]:
-        future: Future[_T] = self._executor.submit(fn, *args, **kwargs)
-        return future
+        if self._closed:
+            raise RuntimeError("cannot submit to a Dask executor after shutdown")
+        task = self._client.submit(fn, *args, pure=False, **kwargs)
+        out: Future[_T] = Future()
+        with self._lock:
+            self._tasks.add(task)
+        out.add_done_callback(lambda f: task.cancel() if f.cancelled() else None)
+        self._client.loop.add_callback(self._transfer, task, out)
+        return out
+
+    async def _transfer(self, task: Any, out: Future[Any]) -> None:
+        """Copy the task's outcome to ``out`` (on the client's event loop), release the task."""
+        try:
+            outcome = await task._result(raiseit=False)
+            if task.status == "cancelled":
+                out.cancel()
+                out.set_running_or_notify_cancel()  # wakes concurrent.futures.wait
+            elif task.status == "finished":
+                out.set_result(outcome)
+            else:
+                _, exc, tb = outcome
+                out.set_exception(exc.with_traceback(tb))
+        except InvalidStateError:
+            pass  # cancelled by the runner meanwhile
+        except Exception as exc:  # the scheduler went away
+            with contextlib.suppress(InvalidStateError):
+                out.set_exception(exc)
+        finally:
+            with self._lock:
+                self._tasks.discard(task)
+            task.release()
 
     def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
         """Cancel (or wait for) the tasks submitted here, then close the client and cluster."""
         if self._closed:
             return
         self._closed = True
-        self._executor.shutdown(wait=wait and not cancel_futures)
+        with self._lock:
+            pending = list(self._tasks)
+        if pending and (cancel_futures or not wait):
+            self._client.cancel(pending)
+        elif pending:
+            from distributed import wait as wait_for
+
+            wait_for(pending)  # type: ignore[no-untyped-call]
         self._client.close()
         if self._cluster is not None:
             self._cluster.close()
@@ -128,12 +171,17 @@ def make_dask_executor(
     if scheduler:
         log.info("job items run on the Dask scheduler at %s", scheduler)
         return DaskExecutor(Client(scheduler, set_as_default=False))  # type: ignore[no-untyped-call]
-    with dask.config.set({"distributed.scheduler.allowed-failures": allowed_failures}):
+    config = {
+        "distributed.scheduler.allowed-failures": allowed_failures,
+        # One task per worker thread: a dying worker then takes only its own task's count up.
+        "distributed.scheduler.worker-saturation": 1.0,
+    }
+    with dask.config.set(config):
         cluster = LocalCluster(  # type: ignore[no-untyped-call]
             n_workers=workers,
             threads_per_worker=1,
             processes=True,
-            dashboard_address=None,
+            dashboard_address="127.0.0.1:0",
             host="127.0.0.1",
         )
     client = Client(cluster, set_as_default=False)  # type: ignore[no-untyped-call]
