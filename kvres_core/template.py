@@ -25,6 +25,7 @@ foreshortening correction.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -192,14 +193,44 @@ def _empty(
     )
 
 
-def _ring_points_in_rover(
-    fiducial: Fiducial, T_rover_from_tool: FloatArray, ring: int, n: int
+@functools.lru_cache(maxsize=512)
+def _rings_in_tool(
+    xyz_m: tuple[float, ...],
+    normal: tuple[float, ...],
+    radii_m: tuple[float, ...],
+    n: tuple[int, ...],
 ) -> FloatArray:
-    u, v = plane_basis(fiducial.normal)
-    t = 2.0 * np.pi * np.arange(n) / n
-    radius = fiducial.rings[ring].radius_m
-    in_tool = fiducial.xyz_m + radius * (np.cos(t)[:, None] * u + np.sin(t)[:, None] * v)
-    return apply_transform(T_rover_from_tool, in_tool)
+    """Points on every ring in the tool frame, ``n[j]`` on ring j (they depend only on the
+    fiducial and the counts: cached, read-only)."""
+    u, v = plane_basis(np.asarray(normal))
+    parts = []
+    for radius, count in zip(radii_m, n, strict=True):
+        t = 2.0 * np.pi * np.arange(count) / count
+        parts.append(np.asarray(xyz_m) + radius * (np.cos(t)[:, None] * u + np.sin(t)[:, None] * v))
+    points = np.concatenate(parts)
+    points.flags.writeable = False
+    return points
+
+
+def _rings_in_rover(
+    fiducial: Fiducial, T_rover_from_tool: FloatArray, n: Sequence[int]
+) -> FloatArray:
+    key = (
+        tuple(float(x) for x in fiducial.xyz_m),
+        tuple(float(x) for x in fiducial.normal),
+        tuple(float(ring.radius_m) for ring in fiducial.rings),
+        tuple(int(k) for k in n),
+    )
+    return apply_transform(T_rover_from_tool, _rings_in_tool(*key))
+
+
+def _projected(camera: CameraLike, points_in_rover: FloatArray) -> FloatArray | None:
+    """The points' pixels, or None when any is behind the camera or does not project."""
+    uv, ranges = camera.project(points_in_rover)
+    uv = np.asarray(uv, dtype=np.float64)
+    if not (np.all(np.isfinite(uv)) and np.all(np.asarray(ranges) > 0.0)):
+        return None
+    return uv
 
 
 def build_template(
@@ -296,28 +327,30 @@ def build_template(
             f"> {max_view_angle_deg} deg)"
         )
 
-    uv_parts, ring_parts = [], []
-    radii = np.zeros(len(fiducial.rings))
-    for j in range(len(fiducial.rings)):
-        coarse_uv, coarse_range = camera.project(_ring_points_in_rover(fiducial, T, j, min_samples))
-        if not (np.all(np.isfinite(coarse_uv)) and np.all(np.asarray(coarse_range) > 0.0)):
-            return fail("the plate is partly behind the camera")
-        circumference = float(
-            np.sum(np.linalg.norm(np.diff(coarse_uv, axis=0, append=coarse_uv[:1]), axis=-1))
-        )
-        n = int(np.clip(math.ceil(samples_per_px * circumference), min_samples, max_samples))
-        ring_uv, ring_range = camera.project(_ring_points_in_rover(fiducial, T, j, n))
-        ring_uv = np.asarray(ring_uv, dtype=np.float64)
-        if not (np.all(np.isfinite(ring_uv)) and np.all(np.asarray(ring_range) > 0.0)):
-            return fail("the plate is partly behind the camera")
-        radii[j] = float(np.mean(np.linalg.norm(ring_uv - centre_uv, axis=-1)))
-        uv_parts.append(ring_uv)
-        ring_parts.append(np.full(n, j, dtype=np.int64))
+    # Every ring at once: a first pass of min_samples points each measures the projected
+    # circumferences, the second projects the counts they give.
+    rings = len(fiducial.rings)
+    coarse_uv = _projected(camera, _rings_in_rover(fiducial, T, [min_samples] * rings))
+    if coarse_uv is None:
+        return fail("the plate is partly behind the camera")
+    loops = coarse_uv.reshape(rings, min_samples, 2)
+    steps = np.diff(loops, axis=1, append=loops[:, :1])
+    circumference = np.sum(np.linalg.norm(steps, axis=-1), axis=1)
+    counts = [
+        int(np.clip(math.ceil(samples_per_px * float(c)), min_samples, max_samples))
+        for c in circumference
+    ]
+    projected = _projected(camera, _rings_in_rover(fiducial, T, counts))
+    if projected is None:
+        return fail("the plate is partly behind the camera")
+    uv = projected
+    ring_index = np.repeat(np.arange(rings, dtype=np.int64), counts)
+    starts = np.cumsum([0, *counts[:-1]])
+    radii = np.add.reduceat(np.linalg.norm(uv - centre_uv, axis=-1), starts) / np.asarray(counts)
 
     outer = int(np.argmax([ring.radius_m for ring in fiducial.rings]))
     if radii[outer] < min_radius_px:
         return fail(f"the plate is too small ({radii[outer]:.2f} px < {min_radius_px} px)")
-    uv = np.concatenate(uv_parts)
     low, high = -0.5 + margin_px, np.array([width, height]) - 0.5 - margin_px
     if np.any(uv < low) or np.any(uv > high):
         return fail("the plate is not wholly in view")
@@ -326,8 +359,7 @@ def build_template(
     lengths = np.linalg.norm(offsets, axis=-1)
     if np.any(lengths <= 1e-9):
         return fail("a ring projects onto the centre")
-    ring_index = np.concatenate(ring_parts)
-    polarity = np.array([fiducial.rings[j].polarity for j in ring_index], dtype=np.float64)
+    polarity = np.array([ring.polarity for ring in fiducial.rings], dtype=np.float64)[ring_index]
 
     # Aspect ratio from the second moments of the outer ring: for an ellipse sampled evenly
     # in its parameter, the covariance is A A^T / 2, whose eigenvalues are the squared semi-axes

@@ -144,3 +144,55 @@ def test_single_ring_fiducial_of_negative_polarity() -> None:
     assert template.ok
     assert set(template.polarity) == {-1.0}
     assert template.ring_radius_px == pytest.approx([FOCAL * 0.01 / 0.5])
+
+
+def _reference_rings(fiducial, T, camera, *, samples_per_px=1.0, min_samples=16, max_samples=2048):
+    """The template's points, ring by ring, as first written (one projection per ring and
+    pass, nothing cached): what the batched, cached build must reproduce."""
+    from kvres_core.fiducials import plane_basis
+
+    u, v = plane_basis(fiducial.normal)
+
+    def ring_points(j, n):
+        t = 2.0 * np.pi * np.arange(n) / n
+        radius = fiducial.rings[j].radius_m
+        in_tool = fiducial.xyz_m + radius * (np.cos(t)[:, None] * u + np.sin(t)[:, None] * v)
+        return apply_transform(T, in_tool)
+
+    centre_uv = camera.project(apply_transform(T, fiducial.xyz_m))[0]
+    uv_parts, radii = [], []
+    for j in range(len(fiducial.rings)):
+        coarse, _ = camera.project(ring_points(j, min_samples))
+        circumference = float(
+            np.sum(np.linalg.norm(np.diff(coarse, axis=0, append=coarse[:1]), axis=-1))
+        )
+        n = int(np.clip(math.ceil(samples_per_px * circumference), min_samples, max_samples))
+        ring_uv = np.asarray(camera.project(ring_points(j, n))[0])
+        radii.append(float(np.mean(np.linalg.norm(ring_uv - centre_uv, axis=-1))))
+        uv_parts.append(ring_uv)
+    return np.concatenate(uv_parts), np.array(radii)
+
+
+@pytest.mark.parametrize("fiducial", [mbcp(), *triad()], ids=lambda f: f.name)
+def test_batched_cached_build_matches_the_ring_by_ring_reference(fiducial: Fiducial) -> None:
+    camera = CAMERA
+    rng = np.random.default_rng(12)
+    checked = 0
+    for distance in np.linspace(0.4, 1.6, 12):
+        T = facing_pose(float(distance), tilt_rad=float(rng.uniform(-0.8, 0.8)))
+        for samples_per_px in (0.5, 1.0, 3.0):
+            built = build_template(fiducial, T, camera, samples_per_px=samples_per_px)
+            if not built.ok:
+                continue
+            uv, radii = _reference_rings(fiducial, T, camera, samples_per_px=samples_per_px)
+            assert built.uv.shape == uv.shape
+            np.testing.assert_allclose(built.uv, uv, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(built.ring_radius_px, radii, rtol=1e-12, atol=0)
+            polarity = [fiducial.rings[j].polarity for j in built.ring_index]
+            assert built.polarity.tolist() == polarity
+            checked += 1
+    assert checked >= 12
+    # Built again (the ring points now from the cache): the very same template.
+    again = build_template(fiducial, T, camera)
+    first = build_template(fiducial, T, camera)
+    assert np.array_equal(again.uv, first.uv) and np.array_equal(again.direction, first.direction)
