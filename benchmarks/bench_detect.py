@@ -35,7 +35,10 @@ bilinear weights (:func:`kvres_core.score_maps.search_points`), the integer map
 (:func:`~kvres_core.score_maps.coarse_map`, one ``cv2.matchTemplate``), the 0.1 px map
 (:func:`~kvres_core.score_maps.fine_map`), and the rest of the call (contrast, peak, paraboloid,
 runner-up, result) as the whole call less those; the template build, outside every method's
-timing, for reference.
+timing, for reference, warm (the ring points in the tool frame, which depend only on the
+fiducial, from the cache) and cold (cache cleared first); and, per resolution, the directed
+edge and NCC each with the template build added (NCC renders its image template from the same
+template), with their ratio.
 """
 
 from __future__ import annotations
@@ -73,7 +76,7 @@ from kvres_core.metrics import (
 from kvres_core.score_maps import coarse_map, fine_cells, fine_map, search_points
 from kvres_core.sim import NuisanceRates, simulate
 from kvres_core.stereo import triangulate
-from kvres_core.template import build_template
+from kvres_core.template import _rings_in_tool, build_template
 from kvres_core.transforms import matrix_from_rotvec
 
 METHODS: dict[str, Callable[..., Any]] = {
@@ -141,7 +144,14 @@ def predicted_tool_poses(
     return out
 
 
-STAGES = ("template build", "score points", "integer map", "0.1 px map", "rest of the call")
+STAGES = (
+    "template build",
+    "template, cold",
+    "score points",
+    "integer map",
+    "0.1 px map",
+    "rest of the call",
+)
 
 
 def stage_seconds(
@@ -160,8 +170,14 @@ def stage_seconds(
     coarse = coarse_map(img, pts, half)
     j, i = divmod(int(coarse.raw.argmax()), window)
     shift = (float(i - half), float(j - half))
+
+    def cold() -> Any:
+        _rings_in_tool.cache_clear()  # what depends only on the fiducial, made anew
+        return build()
+
     stages: dict[str, Callable[[], Any]] = {
         "template build": build,
+        "template, cold": cold,
         "score points": points,
         "integer map": lambda: coarse_map(img, pts, half),
         "0.1 px map": lambda: fine_map(img, pts, coarse, half, shift, steps),
@@ -264,17 +280,19 @@ def run(args: argparse.Namespace) -> dict[str, list[Record]]:
                     results[name] = METHODS[name](image, template, window_px=window)
                     best[name] = min(best[name], time.perf_counter() - t0)
             if args.stages and template.ok and results[names[0]].ok:
-                stages[pose.resolution].append(
-                    stage_seconds(
-                        image,
-                        template,
-                        window,
-                        args.repeat,
-                        lambda T=T, camera=camera, res=pose.resolution: build_template(
-                            fiducial, T, camera, resolution=res
-                        ),
-                    )
+                row = stage_seconds(
+                    image,
+                    template,
+                    window,
+                    args.repeat,
+                    lambda T=T, camera=camera, res=pose.resolution: build_template(
+                        fiducial, T, camera, resolution=res
+                    ),
                 )
+                # Each method with the template it needs (NCC renders its image from it).
+                for name in names[:2]:
+                    row[f"with template: {name}"] = best[name] + row["template build"]
+                stages[pose.resolution].append(row)
             for name in names:
                 detection = results[name]
                 if name == names[0]:
@@ -324,6 +342,15 @@ def run(args: argparse.Namespace) -> dict[str, list[Record]]:
                 for res in ("full", "half")
             ]
             print(f"| {stage:18s} | {cells[0]} | {cells[1]} |")
+        edge, ncc = (f"with template: {name}" for name in names[:2])
+        for res in ("full", "half"):
+            if stages[res]:
+                ratio = np.median([row[edge] / row[ncc] for row in stages[res]])
+                ms = [1000 * float(np.median([row[k] for row in stages[res]])) for k in (edge, ncc)]
+                print(
+                    f"{res}: {names[0]} + template {ms[0]:.3f} ms, {names[1]} + template "
+                    f"{ms[1]:.3f} ms per image (median); x NCC with templates {ratio:.2f}"
+                )
     return records
 
 

@@ -1,0 +1,387 @@
+"""The review app's endpoints at scale: latency percentiles and server memory, two databases.
+
+    python benchmarks/bench_app.py [--poses 100000] [--database sqlite|postgresql]
+                                   [--requests 20] [--json FILE]
+
+For each database a fresh one is built in a temporary folder by bulk SQL through the models'
+tables (one rig, model set and dataset; ``--poses`` poses with one detection and residual each;
+a verdict by another reviewer on every fourth detection; every foreign key and constraint
+valid), then the server is started (one uvicorn process, no job runner) and each endpoint is
+requested ``--requests`` times one at a time (c1), then ``--requests`` times from 8 clients at
+once (c8), logged in as a reviewer:
+
+queue (``/detections?queue=true&mine_unreviewed=true&limit=500``), detail, overlays, trend,
+summary, scoring, verdict (POST of a review). Detail, overlays and verdict take a different
+detection each time.
+
+Printed per database: p50 / p95 / p99 in ms per endpoint and concurrency, and the server's
+peak RSS. A request answered with an error is timed and counted (``errors``), not retried.
+``--json FILE`` writes the same figures (each cell also has ``errors``):
+``{"poses": N, "databases": {"sqlite": {"rss_mb": .., "endpoints": {NAME: {"c1": {"p50_ms": ..,
+"p95_ms": .., "p99_ms": ..}, "c8": {...}}}}, "postgresql": {...}}}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+import psutil
+from sqlalchemy import insert, select
+from sqlalchemy.orm import Session
+
+from app.core.db import make_engine, make_session_factory, upgrade_database
+from app.core.security import CSRF_HEADER
+from app.models import (
+    CameraModel,
+    CameraModelSet,
+    Dataset,
+    DatasetModelSet,
+    Detection,
+    Pose,
+    Residual,
+    Review,
+    Rig,
+)
+from app.services.users import create_user
+
+ROOT = Path(__file__).resolve().parents[1]
+PASSWORD = "bench-password-123"
+ENDPOINTS = ("queue", "detail", "overlays", "trend", "summary", "scoring", "verdict")
+_CHUNK = 5000
+
+
+def _bulk(session: Session, table: Any, rows: list[dict[str, Any]]) -> None:
+    for start in range(0, len(rows), _CHUNK):
+        session.execute(insert(table), rows[start : start + _CHUNK])
+
+
+def build_database(url: str, poses: int) -> dict[str, Any]:
+    """The schema by migration, then the rows by bulk inserts; ids the requests need."""
+    upgrade_database(url)
+    engine = make_engine(url, pool_size=2)
+    with make_session_factory(engine)() as session:
+        reviewer = create_user(
+            session=session, username="bench", password=PASSWORD, role="reviewer"
+        )
+        other = create_user(session=session, username="other", password=PASSWORD, role="reviewer")
+        rig = Rig(name="bench-rig")
+        session.add(rig)
+        session.flush()
+        model_set = CameraModelSet(
+            rig_id=rig.id,
+            name="atlo",
+            digest="bench",
+            models=[
+                CameraModel(resolution="full", camera=c, model_type="CAHV", model_text="")
+                for c in ("left", "right")
+            ],
+        )
+        dataset = Dataset(
+            name="bench",
+            rig_id=rig.id,
+            source_format="v1",
+            source_path="/bench",
+            image_width=1024,
+            image_height=1024,
+        )
+        session.add_all([model_set, dataset])
+        session.flush()
+        session.add(DatasetModelSet(dataset_id=dataset.id, model_set_id=model_set.id))
+        rng = np.random.default_rng(17)
+        _bulk(
+            session,
+            Pose,
+            [
+                {
+                    "dataset_id": dataset.id,
+                    "pose_key": f"p{i:06d}",
+                    "sol": i // 40,
+                    "resolution": "full",
+                    "joint_angles_rad": [0.0, -0.5, 1.0, 0.2, 0.0],
+                    "measurements": [],
+                    "extra": {},
+                }
+                for i in range(poses)
+            ],
+        )
+        pose_ids = list(session.scalars(select(Pose.id).order_by(Pose.id)))
+        residual_mm = rng.gamma(2.0, 2.5, poses)
+        _bulk(
+            session,
+            Detection,
+            [_detection(p, model_set.id, i, rng) for i, p in enumerate(pose_ids)],
+        )
+        detection_ids = list(session.scalars(select(Detection.id).order_by(Detection.id)))
+        _bulk(
+            session,
+            Residual,
+            [
+                {
+                    "detection_id": d,
+                    "vision_m": [1.0, 0.0, 0.5],
+                    "kinematic_m": [1.0, 0.0, 0.5 - float(r) / 1e3],
+                    "residual_m": [0.0, 0.0, float(r) / 1e3],
+                    "residual_mm": float(r),
+                    "ray_gap_m": 0.001,
+                    "over_spec": bool(r > 10.0),
+                }
+                for d, r in zip(detection_ids, residual_mm, strict=True)
+            ],
+        )
+        _bulk(
+            session,
+            Review,
+            [
+                {"detection_id": d, "user_id": other.id, "verdict": "found", "comment": ""}
+                for d in detection_ids[::4]
+            ],
+        )
+        session.commit()
+        ids = {
+            "dataset_id": dataset.id,
+            "model_set_id": model_set.id,
+            "detection_ids": detection_ids,
+            "reviewer": reviewer.username,
+        }
+    engine.dispose()
+    return ids
+
+
+def _detection(pose_id: int, model_set_id: int, i: int, rng: np.random.Generator) -> dict[str, Any]:
+    shift = rng.normal(0.0, 0.5, 2)
+    return {
+        "pose_id": pose_id,
+        "model_set_id": model_set_id,
+        "fiducial": "mbcp",
+        "ok": True,
+        "reason": "",
+        "predicted_left_sample": 500.0,
+        "predicted_left_line": 400.0,
+        "predicted_right_sample": 480.0,
+        "predicted_right_line": 400.0,
+        "detected_left_sample": 500.0 + float(shift[0]),
+        "detected_left_line": 400.0 + float(shift[1]),
+        "detected_right_sample": 480.0 + float(shift[0]),
+        "detected_right_line": 400.0,
+        "score_left": float(rng.uniform(0.3, 1.0)),
+        "score_right": float(rng.uniform(0.3, 1.0)),
+        "metrics": {"peak_score": 0.9},
+        "auto_verdict": "accepted" if i % 3 else "rejected",
+        "detector_config": {},
+    }
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+@contextlib.contextmanager
+def server(url: str, data_dir: Path) -> Iterator[tuple[str, psutil.Process]]:
+    """One uvicorn process on a free local port, no job runner; stopped at the end."""
+    port = _free_port()
+    env = {
+        **os.environ,
+        "PYTHONPATH": str(ROOT),
+        "KVRES_DATA_DIR": str(data_dir),
+        "KVRES_DATABASE_URL": url,
+        "KVRES_SECRET_KEY": "bench-secret-key-of-at-least-32-characters",
+        "KVRES_RUN_JOBS": "false",
+        "KVRES_REQUEST_QUEUE_TIMEOUT_S": "120",
+    }
+    command = [sys.executable, "-m", "uvicorn", "app.main:app", "--host", "127.0.0.1"]
+    process = subprocess.Popen(
+        [*command, "--port", str(port), "--log-level", "warning"], env=env, cwd=ROOT
+    )
+    base = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 120
+        while True:
+            with contextlib.suppress(httpx.HTTPError):
+                if httpx.get(f"{base}/api/v1/health", timeout=5).status_code == 200:
+                    break
+            if process.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"the server did not start (exit code {process.poll()})")
+            time.sleep(0.2)
+        yield base, psutil.Process(process.pid)
+    finally:
+        process.terminate()
+        try:
+            process.wait(30)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+
+
+class PeakRss:
+    """Samples a process's resident memory every 50 ms in a thread; ``peak_mb`` at the end."""
+
+    def __init__(self, process: psutil.Process) -> None:
+        self.peak_mb = 0.0
+        self._process = process
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._sample, daemon=True)
+
+    def _sample(self) -> None:
+        while not self._stop.is_set():
+            with contextlib.suppress(psutil.Error):
+                self.peak_mb = max(self.peak_mb, self._process.memory_info().rss / 2**20)
+            self._stop.wait(0.05)
+
+    def __enter__(self) -> PeakRss:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+
+
+def _requests(ids: dict[str, Any]) -> dict[str, Callable[[httpx.Client, int], httpx.Response]]:
+    detections = ids["detection_ids"]
+    ms, ds = ids["model_set_id"], ids["dataset_id"]
+
+    def pick(k: int) -> int:
+        return int(detections[(k * 7919) % len(detections)])
+
+    return {
+        "queue": lambda c, k: c.get(
+            "/api/v1/detections", params={"queue": "true", "mine_unreviewed": "true", "limit": 500}
+        ),
+        "detail": lambda c, k: c.get(f"/api/v1/detections/{pick(k)}"),
+        "overlays": lambda c, k: c.get(f"/api/v1/detections/{pick(k)}/overlays"),
+        "trend": lambda c, k: c.get("/api/v1/trend", params={"model_set_id": ms}),
+        "summary": lambda c, k: c.get("/api/v1/summary"),
+        "scoring": lambda c, k: c.get(
+            f"/api/v1/datasets/{ds}/scoring", params={"model_set_id": ms}
+        ),
+        "verdict": lambda c, k: c.post(
+            f"/api/v1/detections/{pick(k + 1_000_003)}/reviews", json={"verdict": "found"}
+        ),
+    }
+
+
+def _percentiles(seconds: list[float]) -> dict[str, float]:
+    ms = 1000.0 * np.asarray(seconds)
+    return {f"p{q}_ms": round(float(np.percentile(ms, q)), 2) for q in (50, 95, 99)}
+
+
+def measure(base: str, ids: dict[str, Any], requests: int, timeout_s: float) -> dict[str, Any]:
+    """Each endpoint ``requests`` times at concurrency 1, then 8."""
+    with httpx.Client(base_url=base, timeout=timeout_s) as first:
+        token = first.get("/api/v1/session").json()["csrf_token"]
+        login = first.post(
+            "/api/v1/login",
+            json={"username": ids["reviewer"], "password": PASSWORD},
+            headers={CSRF_HEADER: token},
+        )
+        login.raise_for_status()
+        cookies = first.cookies
+        headers = {CSRF_HEADER: login.json()["csrf_token"]}
+    calls = _requests(ids)
+    out: dict[str, Any] = {}
+    counter = iter(range(10**9))
+    lock = threading.Lock()
+    for name in ENDPOINTS:
+        out[name] = {}
+        for level in (1, 8):
+            clients = [
+                httpx.Client(base_url=base, cookies=cookies, headers=headers, timeout=timeout_s)
+                for _ in range(level)
+            ]
+
+            def one(i: int, name: str = name, clients: list[httpx.Client] = clients) -> float:
+                with lock:
+                    k = next(counter)
+                t0 = time.perf_counter()
+                response = calls[name](clients[i % len(clients)], k)
+                elapsed = time.perf_counter() - t0
+                if response.status_code >= 400:
+                    errors.append(f"{name}: HTTP {response.status_code}: {response.text[:120]}")
+                return elapsed
+
+            errors: list[str] = []
+            with ThreadPoolExecutor(level) as pool:
+                seconds = list(pool.map(one, range(requests)))
+            for client in clients:
+                client.close()
+            out[name][f"c{level}"] = {**_percentiles(seconds), "errors": len(errors)}
+            if errors:
+                print(f"  {name} c{level}: {len(errors)} failed, first: {errors[0]}", flush=True)
+            print(f"  {name} c{level}: {out[name][f'c{level}']}", flush=True)
+    return out
+
+
+@contextlib.contextmanager
+def database_url(kind: str, folder: Path) -> Iterator[str]:
+    if kind == "sqlite":
+        yield f"sqlite:///{folder / 'bench.sqlite3'}"
+        return
+    sys.path.insert(0, str(ROOT))
+    from tests.pg_server import create_database, find_server_binaries, postgres_server
+
+    bin_dir = find_server_binaries()
+    if bin_dir is None:
+        raise RuntimeError("no PostgreSQL server binaries (initdb) found")
+    with postgres_server(bin_dir) as admin_url:
+        yield create_database(admin_url)
+
+
+def run(kind: str, poses: int, requests: int, timeout_s: float) -> dict[str, Any]:
+    with tempfile.TemporaryDirectory(prefix=f"kvres-bench-app-{kind}-") as tmp:
+        folder = Path(tmp)
+        with database_url(kind, folder) as url:
+            t0 = time.perf_counter()
+            ids = build_database(url, poses)
+            print(f"{kind}: built {poses} poses in {time.perf_counter() - t0:.1f} s", flush=True)
+            with server(url, folder / "data") as (base, process), PeakRss(process) as rss:
+                endpoints = measure(base, ids, requests, timeout_s)
+            return {"rss_mb": round(rss.peak_mb, 1), "endpoints": endpoints}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--poses", type=int, default=100_000)
+    parser.add_argument("--database", choices=("sqlite", "postgresql"), action="append")
+    parser.add_argument("--requests", type=int, default=20, help="requests per endpoint and level")
+    parser.add_argument("--timeout", type=float, default=300.0, help="seconds per request")
+    parser.add_argument("--json", help="write the figures to this file")
+    args = parser.parse_args()
+    kinds = args.database or ["sqlite", "postgresql"]
+    result: dict[str, Any] = {"poses": args.poses, "databases": {}}
+    for kind in kinds:
+        result["databases"][kind] = run(kind, args.poses, args.requests, args.timeout)
+    print(f"\n{args.poses} poses; p50 / p95 / p99 ms; {args.requests} requests per cell\n")
+    print("| database | endpoint | c1 | c8 |")
+    print("|---|---|---|---|")
+    for kind, figures in result["databases"].items():
+        for name in ENDPOINTS:
+            cells = [
+                " / ".join(f"{figures['endpoints'][name][c][f'p{q}_ms']:.0f}" for q in (50, 95, 99))
+                for c in ("c1", "c8")
+            ]
+            print(f"| {kind} | {name} | {cells[0]} | {cells[1]} |")
+        print(f"| {kind} | server peak RSS | {figures['rss_mb']:.0f} MB | |")
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()
