@@ -307,7 +307,14 @@ def measure(base: str, ids: dict[str, Any], requests: int, timeout_s: float) -> 
                 for _ in range(level)
             ]
 
-            def one(i: int, name: str = name, clients: list[httpx.Client] = clients) -> float:
+            errors: list[str] = []
+
+            def one(
+                i: int,
+                name: str = name,
+                clients: list[httpx.Client] = clients,
+                errors: list[str] = errors,
+            ) -> float:
                 with lock:
                     k = next(counter)
                 t0 = time.perf_counter()
@@ -317,7 +324,6 @@ def measure(base: str, ids: dict[str, Any], requests: int, timeout_s: float) -> 
                     errors.append(f"{name}: HTTP {response.status_code}: {response.text[:120]}")
                 return elapsed
 
-            errors: list[str] = []
             with ThreadPoolExecutor(level) as pool:
                 seconds = list(pool.map(one, range(requests)))
             for client in clients:
