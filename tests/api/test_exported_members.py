@@ -23,6 +23,7 @@ MODULES = [
     "app.core.security",
     "app.core.throttle",
     "app.jobs.base",
+    "app.jobs.cluster",
     "app.jobs.kinds",
     "app.jobs.runner",
     "app.main",
