@@ -84,7 +84,7 @@ def score(finding: Finding, effect: Effect) -> dict[str, bool]:
         ok_se = se is not None and bool(np.all(np.abs(est - truth) <= 3.0 * se))
         out["estimate"] = bool(ok_rel and ok_se)
     else:
-        est = dict(finding.confounded_with)[target]
+        est = {c.cause: c.estimate for c in finding.confounded_with}[target]
         truth = np.asarray(effect.estimate)
         out["estimate"] = bool(np.linalg.norm(est - truth) <= 0.15 * np.linalg.norm(truth))
     if effect.onset_sol is not None:

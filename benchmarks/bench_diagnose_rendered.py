@@ -160,7 +160,7 @@ def score(finding: Finding, effect: Effect, sols: tuple[float, float]) -> dict[s
         truth = np.asarray(effect.drift_per_sol) * last
         out["rel"] = float(np.linalg.norm(value - truth) / np.linalg.norm(truth))
     elif effect.drift_per_sol is None:  # named by a confounded stand-in
-        est = dict(finding.confounded_with)[target]
+        est = {c.cause: c.estimate for c in finding.confounded_with}[target]
         out["rel"] = float(np.linalg.norm(est - truth) / np.linalg.norm(truth))
         out["estimate"] = bool(out["rel"] <= 0.15)
     if effect.onset_sol is not None and finding.onset_sol is not None:

@@ -3,12 +3,17 @@
 Given measurements of a target (image positions in both cameras, or 3D points) and the
 nominal world (arm, cameras, targets), :func:`diagnose` finds which causes of the spec's
 vocabulary (:mod:`kvres_core.causes`) explain the residuals, each as a constant change, a
-step at an onset sol, a linear drift, or a step followed by a drift:
+step at an onset sol, a linear drift, a step followed by a drift, or following a numeric
+factor f of the pose (temperature, local time, attitude, a joint's own angle):
 
     value(sol) = theta                                    constant
     value(sol) = 1[sol >= s] theta                        step at onset s
     value(sol) = theta + rho sol                          drift
     value(sol) = 1[sol >= s] (theta + rho (sol - s))      step, then drift
+    value(f)   = theta + beta (f - f0)                    driven by f (f0: training mean)
+
+A joint offset driven by its own joint's angle is an encoder scale error (the true angle is
+the commanded one times 1 + beta).
 
 The prediction of a measurement under a cause is linearised about the nominal world,
 y ≈ f(nominal) + J value (J from :func:`~kvres_core.causes.cause_jacobian`), so every fit
@@ -20,15 +25,19 @@ every remaining cause is fitted in every form and scored by BIC; the best is acc
 when it beats the current model's criterion, passes an F-test at the Bonferroni level (net of
 what the detector's systematic error of rms ``systematic_px`` could fake) and lowers the
 held-out residual, so with no effect nothing is reported. A drift, or a drift after a step, is
-kept only when it beats the constant or the step by the same test (at level alpha). Causes the
-data cannot tell apart are reported together in ``confounded_with``.
+kept only when it beats the constant or the step by the same test (at level alpha; a driven
+form at alpha over the number of factors). Causes, or factors, the data cannot tell apart are
+reported together in ``confounded_with``.
 
 Measure. The held-out kinematic-vision residual (3D, mm: vision minus kinematic, rover frame)
 with the nominal model and with the model extended by the findings, strongest first (each
 the one that, added to the stronger ones, gives the best criterion) and cumulatively;
-``gain = 1 - after / nominal`` (spec: batch report). The held-out rows are by default spread
-evenly over the sols (:func:`~kvres_core.findings.split_train_test`), so that a change late in
-the mission is both fitted and checked.
+``gain = 1 - after / nominal`` (spec: batch report). A finding that does not lower the held-out
+residual is not confirmed: it is dropped from the findings (kept in ``not_confirmed``) and the
+others are refitted without it. The held-out rows are by default spread evenly over the sols
+(:func:`~kvres_core.findings.split_train_test`), so that a change late in the mission is both
+fitted and checked. What the extended model still leaves is judged against the detector's own
+noise (:mod:`kvres_core.lack_of_fit`): the report's ``unexplained``.
 
 Estimates follow the spec's sign convention: what happened to the world relative to the
 nominal model (the true joint angle is the commanded one plus ``offset_rad``).
@@ -39,6 +48,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
@@ -62,16 +72,21 @@ from kvres_core.fiducials import Fiducial
 from kvres_core.findings import (
     _DRIFTING,
     _SCANNED,
+    DRIVEN,
     FORMS,
+    Confound,
     Diagnosis,
+    Driver,
     Finding,
     Term,
     held_out_summary,
     split_train_test,
 )
+from kvres_core.lack_of_fit import lack_of_fit
 from kvres_core.selection import Problem, n_params, rescan, revisit_forms, select
 
 __all__ = [
+    "DRIVEN",
     "FORMS",
     "Diagnosis",
     "Finding",
@@ -89,18 +104,21 @@ BoolArray = npt.NDArray[np.bool_]
 
 
 def _changes(
-    terms: Sequence[Term], coef: FloatArray, sol: FloatArray, scale: float
+    prob: Problem, terms: Sequence[Term], coef: FloatArray
 ) -> list[tuple[Cause, FloatArray]]:
-    """Per-row values (N, k) of each term's cause for the coefficients ``coef``."""
+    """Per-row values (N, k) of each term's cause for the coefficients ``coef`` (every row)."""
     out = []
     at = 0
     for term in terms:
         k, h = term.cause.size, term.cause.kind.step
-        step, ramp = gate(sol, term.onset if term.form in _SCANNED else None, scale=scale)
+        step, ramp = gate(prob.sol, term.onset if term.form in _SCANNED else None, scale=prob.scale)
         value = step[:, None] * (coef[at : at + k] * h)
         at += k
         if term.form in _DRIFTING:
             value = value + ramp[:, None] * (coef[at : at + k] * h)
+            at += k
+        elif term.form == DRIVEN and term.driver is not None:
+            value = value + prob.drivers[term.driver].z()[:, None] * (coef[at : at + k] * h)
             at += k
         out.append((term.cause, value))
     return out
@@ -136,7 +154,7 @@ def _refine(
     dof = prob.n_obs() - fit.rank
     sigma2 = fit.sigma2
     for iteration in range(iterations + 1):
-        changes = _changes(terms, coef, meas.sol, prob.scale)
+        changes = _changes(prob, terms, coef)
         stacked = np.concatenate([v for _, v in changes], axis=1)
         if np.unique(stacked, axis=0).shape[0] > max_groups:
             means = np.stack([stacked[bins == b].mean(axis=0) for b in range(max_groups)])
@@ -178,13 +196,18 @@ def _strength_order(prob: Problem, terms: Sequence[Term]) -> list[int]:
 
 
 def _unscale(
-    term: Term, coef: FloatArray, se: FloatArray, scale: float
+    prob: Problem, term: Term, coef: FloatArray, se: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray | None, FloatArray | None]:
+    """Value and its error, and the rate (per sol, or per unit of the driver) and its error."""
     k, step = term.cause.size, term.cause.kind.step
     value, value_se = coef[:k] * step, se[:k] * step
-    if term.form not in _DRIFTING:
+    if term.form in _DRIFTING:
+        unit = prob.scale
+    elif term.form == DRIVEN and term.driver is not None:
+        unit = prob.drivers[term.driver].scale
+    else:
         return value, value_se, None, None
-    return value, value_se, coef[k : 2 * k] * step / scale, se[k : 2 * k] * step / scale
+    return value, value_se, coef[k : 2 * k] * step / unit, se[k : 2 * k] * step / unit
 
 
 def _rms_length(r: FloatArray, d: int) -> float:
@@ -192,6 +215,175 @@ def _rms_length(r: FloatArray, d: int) -> float:
     per_point = r.reshape(r.shape[0], -1, 2 if d == 4 else 3)
     sq = np.sum(per_point**2, axis=-1)
     return float(np.sqrt(np.nanmean(sq))) if np.any(np.isfinite(sq)) else float("nan")
+
+
+def _drivers(
+    meas: Measurements, train: BoolArray, names: Sequence[str] | None
+) -> dict[str, Driver]:
+    """The pose factors a cause may follow: each known at every row and varying in training.
+
+    The reference is the training mean (the estimate is the effect at a typical pose), the
+    scale the training standard deviation.
+    """
+    available = meas.factor_names()
+    wanted = available if names is None else tuple(names)
+    unknown = sorted(set(wanted) - set(available))
+    if unknown:
+        raise ValueError(f"drivers must be among {list(available)}, got {unknown[0]!r}")
+    out: dict[str, Driver] = {}
+    for name in wanted:
+        values = np.asarray(meas.factor(name), dtype=np.float64)
+        if not np.all(np.isfinite(values)):
+            continue
+        spread = float(np.std(values[train]))
+        if spread > 1e-9 * max(1.0, float(np.max(np.abs(values)))):
+            out[name] = Driver(name, values, float(np.mean(values[train])), spread)
+    return out
+
+
+def _drafts(
+    prob: Problem,
+    terms: list[Term],
+    confounded: Sequence[Sequence[Confound]],
+    p_values: Sequence[float],
+    world: World,
+    meas: Measurements,
+    *,
+    refine_iterations: int,
+    systematic_px: float,
+) -> tuple[list[Finding], float]:
+    """The joint fit of ``terms`` (onsets re-scanned, refined): findings, strongest first,
+    and the training noise variance."""
+    terms, scans = rescan(prob, terms)
+    final = prob.fit(terms)
+    coef, sigma2, r_train = _refine(prob, terms, final, world, meas, iterations=refine_iterations)
+    strength = [prob.fit(terms[:i] + terms[i + 1 :]).rss - final.rss for i in range(len(terms))]
+    widths = [n_params([t], prob) - (1 if t.form in _SCANNED else 0) for t in terms]
+    offsets = np.cumsum([0, *widths])
+    # the larger of the Gaussian and the pose-cluster sandwich standard errors: detector
+    # noise grows with range and foreshortening, correlated with some causes' leverage
+    robust = robust_covariance(prob.design(terms, prob.train), r_train, final.xtx_inv)
+    diag_inv = np.maximum(np.diag(final.xtx_inv), 0.0)
+    se = np.fmax(np.sqrt(diag_inv * sigma2), np.sqrt(np.maximum(np.diag(robust), 0.0)))
+    if meas.dims == 4:  # the detector's systematic error (Notes)
+        se = np.hypot(se, systematic_px * np.sqrt(prob.n_obs() * diag_inv))
+    drafts: list[Finding] = []
+    for i, term in enumerate(terms):
+        sl = slice(offsets[i], offsets[i + 1])
+        value, value_se, rate, rate_se = _unscale(prob, term, coef[sl], se[sl])
+        onset_sol = onset_range = None
+        if i in scans:
+            onset_sol = scans[i].estimate()
+            onset_range = scans[i].interval(sigma2)
+            if rate is not None and term.onset is not None:
+                value = value - rate * (term.onset - onset_sol)
+        driven = term.form == DRIVEN and term.driver is not None
+        drafts.append(
+            Finding(
+                term.cause,
+                term.form,
+                value,
+                value_se,
+                onset_sol,
+                onset_range,
+                None if driven else rate,
+                None if driven else rate_se,
+                confounded_with=tuple(confounded[i]),
+                delta_rss=float(strength[i]),
+                p_value=p_values[i],
+                driver=term.driver if driven else None,
+                reference=prob.drivers[term.driver].reference if driven and term.driver else 0.0,
+                per_unit=rate if driven else None,
+                per_unit_stderr=rate_se if driven else None,
+            )
+        )
+    return [drafts[i] for i in _strength_order(prob, terms)], sigma2
+
+
+@dataclass(frozen=True, eq=False)
+class _Judged:
+    findings: tuple[Finding, ...]
+    not_confirmed: tuple[Finding, ...]
+    held_after: Mapping[str, float]
+    sigma2: float
+    terms: tuple[Term, ...]
+    changes_all: list[tuple[Cause, FloatArray]]
+
+
+def _held_out_gains(
+    drafts: Sequence[Finding],
+    world: World,
+    test: Measurements,
+    held_nominal: Mapping[str, float],
+    spec_mm: float,
+) -> tuple[list[Finding], list[Finding], Mapping[str, float]]:
+    """Cumulative held-out residual and gain of each draft, strongest first; a draft that does
+    not lower the held-out mean residual below that of the ones kept before it (or leaves the
+    gain at or below zero) is not confirmed."""
+    factors = test.factors()
+    nominal = held_nominal["mean_mm"]
+    kept: list[Finding] = []
+    dropped: list[Finding] = []
+    held_after, previous = held_nominal, nominal
+    for draft in drafts:
+        changes = [(f.cause, f.value_at(test.sol, factors)) for f in [*kept, draft]]
+        summary = held_out_summary(residual_3d(world, test, changes), spec_mm=spec_mm)
+        after = summary["mean_mm"]
+        gain = 1.0 - after / nominal if nominal > 0 else math.nan
+        judged = dataclasses.replace(draft, test_mean_mm_after=after, gain=gain)
+        if math.isfinite(gain) and gain > 0.0 and after < previous:
+            kept.append(judged)
+            held_after, previous = summary, after
+        else:
+            dropped.append(judged)
+    return kept, dropped, held_after
+
+
+def _fit_and_judge(
+    prob: Problem,
+    terms: list[Term],
+    confounded: Sequence[Sequence[Confound]],
+    p_values: Sequence[float],
+    world: World,
+    meas: Measurements,
+    held_nominal: Mapping[str, float],
+    *,
+    refine_iterations: int,
+    systematic_px: float,
+    spec_mm: float,
+) -> _Judged:
+    """Fit the selected terms jointly, judge each on the held-out rows, refit without the
+    ones that make held-out data worse until every one left lowers it."""
+    test = meas.subset(~prob.train)
+    index = list(range(len(terms)))
+    not_confirmed: list[Finding] = []
+    while True:
+        drafts, sigma2 = _drafts(
+            prob,
+            [terms[i] for i in index],
+            [confounded[i] for i in index],
+            [p_values[i] for i in index],
+            world,
+            meas,
+            refine_iterations=refine_iterations,
+            systematic_px=systematic_px,
+        )
+        kept, dropped, held_after = _held_out_gains(drafts, world, test, held_nominal, spec_mm)
+        if not dropped:
+            break
+        not_confirmed += dropped
+        gone = {(f.cause, f.form, f.driver) for f in dropped}
+        index = [i for i in index if (terms[i].cause, terms[i].form, terms[i].driver) not in gone]
+    by_cause = {terms[i].cause: terms[i] for i in index}
+    factors = meas.factors()
+    return _Judged(
+        tuple(kept),
+        tuple(not_confirmed),
+        held_after,
+        sigma2,
+        tuple(by_cause[f.cause] for f in kept),
+        [(f.cause, f.value_at(meas.sol, factors)) for f in kept],
+    )
 
 
 def diagnose(
@@ -205,6 +397,7 @@ def diagnose(
     seed: int | np.random.Generator = 0,
     causes: Sequence[Cause] | None = None,
     forms: Sequence[str] = FORMS,
+    drivers: Sequence[str] | None = None,
     alpha: float = 0.05,
     max_findings: int = 4,
     confound_bic: float = 10.0,
@@ -238,6 +431,10 @@ def diagnose(
         (:func:`~kvres_core.causes.candidate_causes`).
     forms : sequence of str
         Time forms tried for each cause (:data:`FORMS`).
+    drivers : sequence of str, optional
+        Pose factors each cause may follow (the driven form, :data:`DRIVEN`): by default
+        every factor the measurements carry (:meth:`~kvres_core.measurements.Measurements.
+        factor_names`) that is known at every pose and varies; ``()`` for none.
     alpha : float
         Family-wise false-discovery level of each selection step.
     max_findings : int
@@ -344,6 +541,7 @@ def diagnose(
         min_poses,
         tuple(forms) if span > 0 else ("constant",),
         float(np.sum(np.isfinite(residual[train_mask]))) * systematic_px**2 if d == 4 else 0.0,
+        _drivers(meas, train_mask, drivers),
     )
     terms, confounded, p_values = select(
         prob,
@@ -354,66 +552,40 @@ def diagnose(
         confound_fraction=confound_fraction,
     )
     terms = revisit_forms(prob, terms, level=alpha)
-    terms, scans = rescan(prob, terms)
-    final = prob.fit(terms)
-    coef, sigma2, r_train = _refine(prob, terms, final, world0, meas, iterations=refine_iterations)
-    # strength: the training RSS each term removes with the others kept
-    strength = [prob.fit(terms[:i] + terms[i + 1 :]).rss - final.rss for i in range(len(terms))]
-    offsets = np.cumsum(
-        [0] + [t.columns(jac[t.cause][:1], meas.sol[:1], 1.0).shape[2] for t in terms]
+    judged = _fit_and_judge(
+        prob,
+        terms,
+        confounded,
+        p_values,
+        world0,
+        meas,
+        held_nominal,
+        refine_iterations=refine_iterations,
+        systematic_px=systematic_px,
+        spec_mm=spec_mm,
     )
-    # the larger of the Gaussian and the pose-cluster sandwich standard errors: detector
-    # noise grows with range and foreshortening, correlated with some causes' leverage
-    robust = robust_covariance(prob.design(terms, prob.train), r_train, final.xtx_inv)
-    diag_inv = np.maximum(np.diag(final.xtx_inv), 0.0)
-    se = np.fmax(np.sqrt(diag_inv * sigma2), np.sqrt(np.maximum(np.diag(robust), 0.0)))
-    if d == 4:  # the detector's systematic error (Notes)
-        se = np.hypot(se, systematic_px * np.sqrt(prob.n_obs() * diag_inv))
-    drafts: list[Finding] = []
-    for i, term in enumerate(terms):
-        sl = slice(offsets[i], offsets[i + 1])
-        value, value_se, rate, rate_se = _unscale(term, coef[sl], se[sl], prob.scale)
-        onset_sol = onset_range = None
-        if i in scans:
-            scan = scans[i]
-            onset_sol = scan.estimate()
-            onset_range = scan.interval(sigma2)
-            if rate is not None and term.onset is not None:
-                value = value - rate * (term.onset - onset_sol)
-        drafts.append(
-            Finding(
-                term.cause,
-                term.form,
-                value,
-                value_se,
-                onset_sol,
-                onset_range,
-                rate,
-                rate_se,
-                confounded_with=tuple(confounded[i]),
-                delta_rss=float(strength[i]),
-                p_value=p_values[i],
-            )
+    unexplained = None
+    if d == 4:
+        unexplained = lack_of_fit(
+            world0,
+            meas,
+            train_mask,
+            changes=judged.changes_all,
+            n_params=n_params(judged.terms, prob),
+            systematic_px=systematic_px,
+            alpha=alpha,
         )
-    drafts = [drafts[i] for i in _strength_order(prob, terms)]
-    test = meas.subset(~train_mask)
-    findings: list[Finding] = []
-    held_after = held_nominal
-    for i in range(len(drafts)):
-        changes = [(f.cause, f.value_at(test.sol)) for f in drafts[: i + 1]]
-        held_after = held_out_summary(residual_3d(world0, test, changes), spec_mm=spec_mm)
-        after = held_after["mean_mm"]
-        gain = 1.0 - after / held_nominal["mean_mm"] if held_nominal["mean_mm"] > 0 else math.nan
-        findings.append(dataclasses.replace(drafts[i], test_mean_mm_after=after, gain=gain))
     return Diagnosis(
         True,
         "",
         name,
         meas.kind,
         baseline,
-        tuple(findings),
-        {"nominal": held_nominal, "extended": held_after},
+        judged.findings,
+        {"nominal": held_nominal, "extended": judged.held_after},
         world0,
-        math.sqrt(sigma2) if sigma2 >= 0 else math.nan,
+        math.sqrt(judged.sigma2) if judged.sigma2 >= 0 else math.nan,
         train_mask,
+        unexplained,
+        judged.not_confirmed,
     )

@@ -174,7 +174,10 @@ def structure_data(result: DatasetDiagnosis, *, bins: int = 8) -> dict[str, Any]
     normals = {f.name: np.asarray(f.normal, dtype=np.float64) for f in result.fiducials}
     nominal = residual_structure(diagnosis.nominal, meas, normals=normals)
     extended = residual_structure(
-        diagnosis.nominal, meas, changes=diagnosis.changes(meas.sol), normals=normals
+        diagnosis.nominal,
+        meas,
+        changes=diagnosis.changes(meas.sol, meas.factors()),
+        normals=normals,
     )
     trends = factor_trends(nominal, bins=bins)
     clean_trends = {

@@ -23,10 +23,14 @@ from kvres_core.causes import Cause, World, apply_causes
 from kvres_core.changepoint import gate
 
 __all__ = [
+    "DRIVEN",
     "FORMS",
+    "Confound",
     "Diagnosis",
+    "Driver",
     "Finding",
     "Term",
+    "Unexplained",
     "held_out_summary",
     "split_train_test",
 ]
@@ -35,8 +39,27 @@ FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
 FORMS = ("constant", "step", "drift", "step_drift")
+DRIVEN = "driven"
+"""The form of a cause that follows a pose factor: value = estimate + per_unit (f - reference)."""
 _SCANNED = ("step", "step_drift")
 _DRIFTING = ("drift", "step_drift")
+_SLOPED = ("drift", "step_drift", DRIVEN)  # forms with a second block of k columns
+
+
+@dataclass(frozen=True, eq=False)
+class Driver:
+    """A pose factor a cause may follow: its values, reference (the training mean) and scale.
+
+    The driven columns use z = (values - reference) / scale, of unit size like the others.
+    """
+
+    name: str
+    values: FloatArray  # (N,) every row
+    reference: float
+    scale: float
+
+    def z(self, rows: BoolArray | slice = slice(None)) -> FloatArray:
+        return np.asarray((self.values[rows] - self.reference) / self.scale)
 
 
 @dataclass(frozen=True)
@@ -49,13 +72,23 @@ class Term:
     cause: Cause
     form: str
     onset: float | None = None
+    driver: str | None = None
 
-    def columns(self, jac: FloatArray, sol: FloatArray, scale: float) -> FloatArray:
-        """Design columns (N, D, k or 2k) from the cause's scaled Jacobian (N, D, k)."""
+    def columns(
+        self, jac: FloatArray, sol: FloatArray, scale: float, drive: FloatArray | None = None
+    ) -> FloatArray:
+        """Design columns (N, D, k or 2k) from the cause's scaled Jacobian (N, D, k).
+
+        ``drive`` (N,) is the standardised factor z of :class:`Driver` (driven form only).
+        """
         step, ramp = gate(sol, self.onset if self.form in _SCANNED else None, scale=scale)
         cols = [jac * step[:, None, None]]
         if self.form in _DRIFTING:
             cols.append(jac * ramp[:, None, None])
+        elif self.form == DRIVEN:
+            if drive is None:
+                raise ValueError(f"a driven term needs the values of {self.driver!r}")
+            cols.append(jac * drive[:, None, None])
         return np.concatenate(cols, axis=2)
 
 
@@ -79,8 +112,15 @@ class Finding:
         Held-out mean 3D residual with this finding and all stronger ones in the model.
     gain : float
         1 - test_mean_mm_after / the nominal model's.
-    confounded_with : tuple of (Cause, (k,) ndarray)
-        Causes that explain the data about as well, with their own estimates.
+    confounded_with : tuple of (Cause, (k,) ndarray, driver name or None, (k,) ndarray or None)
+        Causes (or the same cause following another factor) that explain the data about as
+        well, with their own estimates and, when driven, factor and per-unit rate.
+    driver : str or None
+        The pose factor the effect follows (driven form), else None.
+    reference : float
+        The factor's value at which the effect equals ``estimate`` (the training mean).
+    per_unit, per_unit_stderr : (k,) ndarray or None
+        Change of the effect per unit of the factor, and its standard error.
     delta_rss : float
         Training residual sum of squares removed by this finding (others kept).
     p_value : float
@@ -98,19 +138,40 @@ class Finding:
     drift_stderr: FloatArray | None = None
     test_mean_mm_after: float = float("nan")
     gain: float = float("nan")
-    confounded_with: tuple[tuple[Cause, FloatArray], ...] = ()
+    confounded_with: tuple[Confound, ...] = ()
     delta_rss: float = 0.0
     p_value: float = float("nan")
+    driver: str | None = None
+    reference: float = 0.0
+    per_unit: FloatArray | None = None
+    per_unit_stderr: FloatArray | None = None
 
-    def value_at(self, sol: npt.ArrayLike) -> FloatArray:
-        """The cause's value at each sol, (N, k) (module docs: the four forms)."""
+    def value_at(
+        self, sol: npt.ArrayLike, factors: Mapping[str, npt.ArrayLike] | None = None
+    ) -> FloatArray:
+        """The cause's value at each sol, (N, k) (module docs: the forms).
+
+        A driven finding follows ``factors[driver]`` (N,); without it, the value at the
+        reference (the extended model at a typical pose).
+        """
         s = np.atleast_1d(np.asarray(sol, dtype=np.float64))
         present = np.ones_like(s) if self.onset_sol is None else (s >= self.onset_sol) * 1.0
         start = 0.0 if self.onset_sol is None else float(self.onset_sol)
         value = np.broadcast_to(self.estimate, (s.size, self.cause.size)).copy()
         if self.drift_per_sol is not None:
             value = value + (s - start)[:, None] * self.drift_per_sol
+        if self.driver is not None and self.per_unit is not None and factors is not None:
+            f = np.broadcast_to(np.asarray(factors[self.driver], dtype=np.float64), s.shape)
+            value = value + (f - self.reference)[:, None] * self.per_unit
         return np.asarray(value * present[:, None])
+
+    @property
+    def encoder_scale(self) -> bool:
+        """A joint offset that follows its own joint's angle: an encoder scale error."""
+        return (
+            self.cause.cause == "joint_offset"
+            and self.driver == f"joint{self.cause.param('joint')}"
+        )
 
     def to_dict(self) -> dict[str, Any]:
         """The finding as report.json writes it (plus the optional ``onset_sol_range``)."""
@@ -129,20 +190,71 @@ class Finding:
             "stderr": {key: shaped(self.stderr)},
             "onset_sol": self.onset_sol,
             "drift_per_sol": shaped(self.drift_per_sol),
+            "driver": self.driver_dict(),
             "test_mean_mm_after": _finite_or_none(self.test_mean_mm_after),
             "gain": _finite_or_none(self.gain),
-            "confounded_with": [
-                {"cause": c.cause, "params": dict(c.params), "estimate": c.estimate_dict(v)}
-                for c, v in self.confounded_with
-            ],
+            "confounded_with": [c.to_dict() for c in self.confounded_with],
             "onset_sol_range": None if self.onset_range is None else list(self.onset_range),
             "drift_stderr": shaped(self.drift_stderr),
             "p_value": _finite_or_none(self.p_value),
         }
 
+    def driver_dict(self) -> dict[str, Any] | None:
+        """The report's ``driver`` object (spec v1.1), None when the effect follows no factor."""
+        if self.driver is None or self.per_unit is None:
+            return None
+        return _driver_dict(
+            self.cause, self.driver, self.reference, self.per_unit, self.per_unit_stderr
+        )
+
     def names(self) -> tuple[Cause, ...]:
         """This cause and every cause it is confounded with."""
-        return (self.cause, *(c for c, _ in self.confounded_with))
+        return (self.cause, *(c.cause for c in self.confounded_with))
+
+    def drivers(self) -> tuple[str | None, ...]:
+        """This finding's factor and those of its confounded group (None: follows none)."""
+        return (self.driver, *(c.driver for c in self.confounded_with))
+
+
+def _driver_dict(
+    cause: Cause,
+    name: str,
+    reference: float,
+    per_unit: FloatArray,
+    stderr: FloatArray | None,
+) -> dict[str, Any]:
+    key = cause.kind.estimate
+    out: dict[str, Any] = {
+        "factor": name,
+        "reference": float(reference),
+        "per_unit": cause.estimate_dict(per_unit),
+    }
+    out["per_unit_stderr"] = {key: None} if stderr is None else cause.estimate_dict(stderr)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class Confound:
+    """A cause (or the same cause following another factor) that explains the data about as
+    well as a finding: its estimate and, when driven, factor, reference and per-unit rate."""
+
+    cause: Cause
+    estimate: FloatArray
+    driver: str | None = None
+    reference: float = 0.0
+    per_unit: FloatArray | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "cause": self.cause.cause,
+            "params": dict(self.cause.params),
+            "estimate": self.cause.estimate_dict(self.estimate),
+        }
+        if self.driver is not None and self.per_unit is not None:
+            out["driver"] = _driver_dict(
+                self.cause, self.driver, self.reference, self.per_unit, None
+            )
+        return out
 
 
 def _finite_or_none(x: float) -> float | None:
@@ -161,6 +273,34 @@ def held_out_summary(residual_m: npt.ArrayLike, *, spec_mm: float = 10.0) -> dic
         "median_mm": float(np.median(mm)),
         "frac_over_spec": float(np.mean(mm > spec_mm)),
     }
+
+
+@dataclass(frozen=True)
+class Unexplained:
+    """What the extended model still leaves, judged against the detector's own noise.
+
+    The report's ``unexplained`` section (spec v1.1); see :mod:`kvres_core.lack_of_fit`.
+    ``test_rms_px`` and ``noise_rms_px`` are RMS lengths per image point, like the baseline's.
+    """
+
+    significant: bool
+    p_value: float
+    test_rms_px: float
+    noise_rms_px: float
+    strongest_factor: str | None
+    correlation: float
+    noise_from: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "significant": self.significant,
+            "p_value": _finite_or_none(self.p_value),
+            "test_rms_px": _finite_or_none(self.test_rms_px),
+            "noise_rms_px": _finite_or_none(self.noise_rms_px),
+            "strongest_factor": self.strongest_factor,
+            "correlation": _finite_or_none(self.correlation),
+            "noise_from": self.noise_from,
+        }
 
 
 @dataclass(frozen=True, eq=False)
@@ -186,6 +326,11 @@ class Diagnosis:
     nominal : World
     sigma : float
         Noise level of the final fit (pixels or metres per number).
+    train : (N,) ndarray of bool
+    unexplained : Unexplained or None
+        The lack-of-fit verdict (image measurements only).
+    not_confirmed : tuple of Finding
+        Selected causes dropped because they did not lower the held-out residual.
     """
 
     ok: bool
@@ -198,12 +343,16 @@ class Diagnosis:
     nominal: World
     sigma: float
     train: BoolArray = field(repr=False)
+    unexplained: Unexplained | None = None
+    not_confirmed: tuple[Finding, ...] = ()
 
-    def changes(self, sol: npt.ArrayLike) -> list[tuple[Cause, FloatArray]]:
-        """Each finding's value at each of ``sol`` (N,): the extended model as changes for
-        :func:`~kvres_core.causes.predict_changed`, ``residual_3d`` or
-        :func:`kvres_core.structure.residual_structure`."""
-        return [(f.cause, f.value_at(sol)) for f in self.findings]
+    def changes(
+        self, sol: npt.ArrayLike, factors: Mapping[str, npt.ArrayLike] | None = None
+    ) -> list[tuple[Cause, FloatArray]]:
+        """Each finding's value at each of ``sol`` (N,) (and pose ``factors``, for driven
+        ones): the extended model as changes for :func:`~kvres_core.causes.predict_changed`,
+        ``residual_3d`` or :func:`kvres_core.structure.residual_structure`."""
+        return [(f.cause, f.value_at(sol, factors)) for f in self.findings]
 
     def world_at(self, sol: float) -> World:
         """The nominal world extended by every finding, at ``sol``."""
@@ -249,6 +398,8 @@ class Diagnosis:
             },
             "ok": self.ok,
             "reason": self.reason,
+            **({"unexplained": self.unexplained.to_dict()} if self.unexplained is not None else {}),
+            "not_confirmed": [f.to_dict() for f in self.not_confirmed],
         }
 
 

@@ -128,6 +128,31 @@ class Measurements:
         """Numbers per measurement: 4 (u, v in each camera) or 3 (x, y, z)."""
         return 3 if self.kind == "points" else 4
 
+    def factor_names(self) -> tuple[str, ...]:
+        """The numeric pose factors these measurements carry (spec: a finding's ``driver``):
+        ``temperature_c``, ``lmst_h``, ``roll_rad``, ``pitch_rad`` when given, and
+        ``joint1`` ... ``jointN``."""
+        names = [k for k in ("temperature_c", "lmst_h") if getattr(self, k) is not None]
+        if self.attitude_rad is not None:
+            names += ["roll_rad", "pitch_rad"]
+        return (*names, *(f"joint{j + 1}" for j in range(self.joint_angles.shape[1])))
+
+    def factor(self, name: str) -> FloatArray:
+        """The values (N,) of pose factor ``name`` (one of :meth:`factor_names`)."""
+        if name in ("temperature_c", "lmst_h") and getattr(self, name) is not None:
+            return np.asarray(getattr(self, name))
+        if name in ("roll_rad", "pitch_rad") and self.attitude_rad is not None:
+            return self.attitude_rad[:, 0 if name == "roll_rad" else 1]
+        if name.startswith("joint") and name[5:].isdigit():
+            j = int(name[5:])
+            if 1 <= j <= self.joint_angles.shape[1]:
+                return self.joint_angles[:, j - 1]
+        raise ValueError(f"factor must be one of {list(self.factor_names())}, got {name!r}")
+
+    def factors(self) -> dict[str, FloatArray]:
+        """``{name: (N,) values}`` of every factor of :meth:`factor_names`."""
+        return {name: self.factor(name) for name in self.factor_names()}
+
     def observed(self) -> FloatArray:
         """The measured vector, (N, 4) pixels or (N, 3) metres; NaN where missing."""
         if self.points_m is not None:

@@ -42,8 +42,8 @@ offset and a pan of one camera look alike, and both may have happened).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -52,7 +52,7 @@ from scipy import stats
 
 from kvres_core.causes import Cause
 from kvres_core.changepoint import LinearFit, fit_linear, scan_onsets
-from kvres_core.findings import _DRIFTING, _SCANNED, Term
+from kvres_core.findings import _SCANNED, _SLOPED, DRIVEN, Confound, Driver, Term
 
 __all__ = [
     "Option",
@@ -102,11 +102,19 @@ class Problem:
     min_poses: int
     forms: tuple[str, ...]
     systematic_rss: float = 0.0  # n · systematic_px²: what a systematic error could fake
+    drivers: Mapping[str, Driver] = field(default_factory=dict)  # pose factors for driven forms
+
+    def drive(self, term: Term, rows: BoolArray) -> FloatArray | None:
+        """The standardised factor (rows,) of a driven term, else None."""
+        return None if term.driver is None else self.drivers[term.driver].z(rows)
 
     def design(self, terms: Sequence[Term], rows: BoolArray) -> FloatArray:
         n_rows = int(np.sum(rows))
         d = self.residual.shape[1]
-        cols = [t.columns(self.jac[t.cause][rows], self.sol[rows], self.scale) for t in terms]
+        cols = [
+            t.columns(self.jac[t.cause][rows], self.sol[rows], self.scale, self.drive(t, rows))
+            for t in terms
+        ]
         return np.concatenate(cols, axis=2) if cols else np.zeros((n_rows, d, 0))
 
     def n_obs(self) -> int:
@@ -128,9 +136,10 @@ class Problem:
 
 
 def n_params(terms: Sequence[Term], prob: Problem) -> int:
-    """Number of parameters of ``terms``: k per value, k more for a drift, 1 per onset."""
+    """Number of parameters of ``terms``: k per value, k more for a drift or a driver, 1 per
+    onset."""
     return sum(
-        t.cause.size * (2 if t.form in _DRIFTING else 1) + (1 if t.form in _SCANNED else 0)
+        t.cause.size * (2 if t.form in _SLOPED else 1) + (1 if t.form in _SCANNED else 0)
         for t in terms
     )
 
@@ -145,8 +154,12 @@ def options_of(prob: Problem, terms: Sequence[Term], cause: Cause) -> list[Optio
     base = n_params(terms, prob)
     out: list[Option] = []
     k = cause.size
+    for name in prob.drivers:
+        term = Term(cause, DRIVEN, driver=name)
+        fit = prob.fit([*terms, term])
+        out.append(Option(term, fit, prob.criterion(fit.rss, base + 2 * k, 1), 2 * k, 1))
     for form in prob.forms:
-        extra = k * (2 if form in _DRIFTING else 1)
+        extra = k * (2 if form in _SLOPED else 1)
         if form in _SCANNED:
             try:
                 scan = scan_onsets(
@@ -188,7 +201,7 @@ def f_test_p_value(
 
 
 #: the simpler form each richer one must beat significantly (the richer one nests it)
-_SIMPLER = {"drift": "constant", "step_drift": "step"}
+_SIMPLER = {"drift": "constant", "step_drift": "step", DRIVEN: "constant"}
 
 
 def choose_form(prob: Problem, options: Sequence[Option], level: float) -> Option:
@@ -199,13 +212,16 @@ def choose_form(prob: Problem, options: Sequence[Option], level: float) -> Optio
     the decrease compared is at most the nested one at the richer form's onset (the test is
     conservative).
     """
-    by_form = {o.term.form: o for o in options}
+    by_form = {o.term.form: o for o in options if o.term.form != DRIVEN}
     n = prob.n_obs()
+    n_driven = max(1, sum(o.term.form == DRIVEN for o in options))
 
     def admissible(o: Option) -> bool:
         simpler = by_form.get(_SIMPLER.get(o.term.form, ""))
         if simpler is None:
             return True
+        # one question per time form; the driven forms are as many questions as factors
+        at = level / n_driven if o.term.form == DRIVEN else level
         p_value = f_test_p_value(
             simpler.fit.rss,
             o.fit.rss,
@@ -214,7 +230,7 @@ def choose_form(prob: Problem, options: Sequence[Option], level: float) -> Optio
             o.fit.rank,
             systematic_rss=prob.systematic_rss,
         )
-        return p_value < level
+        return p_value < at
 
     # the simplest form present has no simpler one, so something is always admissible
     return min((o for o in options if admissible(o)), key=lambda o: o.criterion)
@@ -267,11 +283,17 @@ def rescan(prob: Problem, terms: list[Term]) -> tuple[list[Term], dict[int, Any]
     return out, scans
 
 
-def _coef_value(option: Option) -> FloatArray:
-    """The value (step size) of the option's own columns, in the cause's unit."""
-    k = option.term.cause.size
+def _confound(prob: Problem, option: Option) -> Confound:
+    """The option as a confounded alternative: its value (and per-unit rate when driven)."""
+    term = option.term
+    k, step = term.cause.size, term.cause.kind.step
     start = option.fit.coef.size - option.extra
-    return np.asarray(option.fit.coef[start : start + k] * option.term.cause.kind.step)
+    value = np.asarray(option.fit.coef[start : start + k] * step)
+    if term.driver is None:
+        return Confound(term.cause, value)
+    driver = prob.drivers[term.driver]
+    rate = np.asarray(option.fit.coef[start + k : start + 2 * k] * step / driver.scale)
+    return Confound(term.cause, value, term.driver, driver.reference, rate)
 
 
 def select(
@@ -282,14 +304,14 @@ def select(
     max_findings: int,
     confound_bic: float,
     confound_fraction: float,
-) -> tuple[list[Term], list[list[tuple[Cause, FloatArray]]], list[float]]:
+) -> tuple[list[Term], list[list[Confound]], list[float]]:
     """Forward selection (module docs) among ``candidates``, at most ``max_findings`` of them.
 
     Returns the terms chosen in order, each one's confounded group (cause, value) and the
     p-value of each (before the Bonferroni factor).
     """
     terms: list[Term] = []
-    confounded: list[list[tuple[Cause, FloatArray]]] = []
+    confounded: list[list[Confound]] = []
     p_values: list[float] = []
     n = prob.n_obs()
     while len(terms) < max_findings:
@@ -304,7 +326,8 @@ def select(
         n_tests = sum(o.tests for options in per_cause for o in options)
         level = alpha / max(n_tests, 1)
         best_per_cause = [choose_form(prob, options, alpha) for options in per_cause]
-        best = min(best_per_cause, key=lambda o: o.criterion)
+        at = int(np.argmin([o.criterion for o in best_per_cause]))
+        best = best_per_cause[at]
         p_value = f_test_p_value(
             current.rss,
             best.fit.rss,
@@ -316,16 +339,23 @@ def select(
         better_test = prob.test_rss([*terms, best.term], best.fit) < prob.test_rss(terms, current)
         if not (best.criterion < crit0 and p_value < level and better_test):
             break
-        removed = current.rss - best.fit.rss
-        group = [
-            (o.term.cause, _coef_value(o))
-            for o in best_per_cause
-            if o is not best
-            and (
+
+        def alike(o: Option, best: Option = best, rss0: float = current.rss) -> bool:
+            return (
                 o.criterion - best.criterion < confound_bic
-                or current.rss - o.fit.rss >= confound_fraction * removed
+                or rss0 - o.fit.rss >= confound_fraction * (rss0 - best.fit.rss)
             )
+
+        # the same cause following another factor (temperature and local time, say)
+        same = [
+            o
+            for o in per_cause[at]
+            if best.term.driver is not None
+            and o.term.driver not in (None, best.term.driver)
+            and alike(o)
         ]
+        others = [o for o in best_per_cause if o is not best and alike(o)]
+        group = [_confound(prob, o) for o in sorted(same, key=lambda o: o.criterion) + others]
         terms.append(best.term)
         confounded.append(group)
         p_values.append(p_value)

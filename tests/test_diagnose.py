@@ -42,9 +42,9 @@ def _matching(finding: Finding, effect: Effect) -> tuple[np.ndarray, np.ndarray 
     target = _cause_of(effect)
     if finding.cause == target:
         return finding.estimate, finding.stderr
-    for cause, estimate in finding.confounded_with:
-        if cause == target:
-            return estimate, None
+    for other in finding.confounded_with:
+        if other.cause == target:
+            return other.estimate, None
     raise AssertionError(f"{target.label} is not {finding.cause.label} nor confounded with it")
 
 
