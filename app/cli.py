@@ -122,8 +122,11 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="CAUSE:KEY=VALUE,...",
-        help="hidden effect, e.g. 'joint_offset:joint=3,offset_rad=0.004,onset_sol=200' "
-        "(repeatable)",
+        help="hidden effect, e.g. 'joint_offset:joint=3,offset_rad=0.004,onset_sol=200', or "
+        "one that follows a pose factor: 'camera_rotation:camera=right,driver=temperature_c,"
+        "per_unit=[0,2.6e-4,0],reference=-40' (driver: temperature_c, lmst_h, roll_rad, "
+        "pitch_rad or jointN; 'joint_offset:joint=2,driver=joint2,per_unit=0.004' is an "
+        "encoder reading 0.4%% short) (repeatable)",
     )
     p.add_argument("--resolution", choices=["full", "half", "mixed"], default="mixed")
     p.add_argument("--rig", choices=["mera", "merb"], default=None, help="mission rover")

@@ -6,22 +6,25 @@ and tests the held-out residual against it (the report's ``unexplained``, spec v
 
 The noise. A stereo detection has four numbers; a 3D point explains three of them. The fourth,
 the distance of the pair off its epipolar line, no arm or target error can produce: it is the
-detection's noise plus what the cameras' relative calibration gets wrong. Each pair's departure
-from the epipolar field of its neighbours in time (:func:`kvres_core.epipolar.field_departures`,
-through the cameras of the extended model, so that a camera change the diagnosis found is taken
-out) leaves the noise: with independent noise of sigma per image coordinate in both images, a
-departure d (pixels of the left image) has variance about 2 sigma². Sigma is estimated per
-image resolution, robustly (the median absolute departure).
+detection's noise plus what the cameras' relative calibration gets wrong. The departures from
+one epipolar field per image resolution (the six-parameter relative motion of the cameras of
+:mod:`kvres_core.epipolar`, fitted robustly, through the cameras of the extended model, so that
+a camera change the diagnosis found is taken out) are put in time order; with independent
+noise of sigma per image coordinate in both images, the difference of two successive
+departures (pixels of the left image) has variance about 4 sigma², and sigma is taken from
+their median absolute value (a camera that moves now and then spoils few differences).
 
-The test. With z = clip(r / sigma, -c, c) for the held-out residual numbers r and
-w = clip(d / (sqrt(2) sigma), -c, c) for the departures (the same clipping, so that a few wrong
-detections weigh little and the ratio is unbiased under the null), the statistic is
+The test. With z = clip(r / sigma, -c, c) for the held-out residual numbers r of the extended
+model, the statistic is
 
-    F = mean(z²) / (mean(w²) (1 + p / n_fit) + systematic_px² / sigma²)
+    F = mean(z²) / (E[clip(Z, -c, c)²] (1 + p / n_fit) + systematic_px² / sigma²)
 
-(p parameters fitted on n_fit numbers inflate the held-out residual; the detector's systematic
-error of rms ``systematic_px`` is allowed for, as in the selection), referred to an F
-distribution with (held-out numbers, departures) degrees of freedom. ``significant`` is
+(Z a unit normal; p parameters fitted on n_fit numbers inflate the held-out residual; the
+detector's systematic error of rms ``systematic_px`` is allowed for, as in the selection),
+referred to an F distribution with (held-out numbers, the noise's effective degrees of
+freedom). Beside it, a runs test of the departures in time order asks whether the cameras'
+relative calibration moves in a way the model does not say (a camera that jumps back and
+forth); ``p_value`` is twice the smaller of the two (Bonferroni) and ``significant`` is
 p < alpha. ``strongest_factor`` is the pose factor, image position or time the residual
 follows most closely (largest rank correlation of a residual component over every pose),
 named only when that correlation is significant after a Bonferroni factor for the factors and
@@ -32,29 +35,33 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 from scipy import stats
+from scipy.optimize import least_squares
 
 from kvres_core.causes import Cause, Measurements, World, apply_causes, predict_changed
-from kvres_core.epipolar import field_departures, stereo_gaps
+from kvres_core.epipolar import DEFAULT_NOISE_PX, stereo_gaps
 from kvres_core.findings import Unexplained
 from kvres_core.structure import rank_correlation, residual_structure
 
-__all__ = ["epipolar_noise", "lack_of_fit", "strongest_factor"]
+__all__ = ["EpipolarNoise", "epipolar_noise", "lack_of_fit", "runs_test", "strongest_factor"]
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
 _COMPONENTS = ("left_du_px", "left_dv_px", "right_du_px", "right_dv_px")
 _GAUSS_MAD = 0.6744897501960817  # median |N(0, 1)|
+_MAD_EFFICIENCY = 0.37  # of the median absolute deviation against the standard deviation
 
 
 def _departures(
     world: World, meas: Measurements, changes: Sequence[tuple[Cause, npt.ArrayLike]]
-) -> FloatArray:
-    """Each pair's epipolar departure (px) through the cameras of the extended model."""
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Each pair's signed gap, field design and image scale (:class:`~kvres_core.epipolar.
+    StereoGaps`) through the cameras of the extended model."""
     values = [
         (c, np.broadcast_to(np.asarray(v, dtype=np.float64), (meas.n, c.size)))
         for c, v in changes
@@ -75,34 +82,91 @@ def _departures(
         left, right = changed.cameras(bool(half[rows[0]]))
         gaps = stereo_gaps(left, right, meas.uv_left[rows], meas.uv_right[rows])
         gap[rows], design[rows], scale[rows] = gaps.signed_gap_m, gaps.design, gaps.px_per_m
-    out = np.full(meas.n, np.nan)
-    for flag in (False, True):  # one field per resolution: the cameras differ
-        rows = np.flatnonzero(half == flag)
-        if rows.size >= 8:
-            out[rows] = field_departures(
-                gap[rows], design=design[rows], px_per_m=scale[rows], order=meas.sol[rows]
-            )
-    return out
+    return gap, design, scale
+
+
+@dataclass(frozen=True, eq=False)
+class EpipolarNoise:
+    """The detector's noise measured by the epipolar departures (module docs).
+
+    Attributes
+    ----------
+    departure_px : (N,) ndarray
+        Signed departure of each pair from the robust field of its resolution (NaN where not
+        measured).
+    sigma_px : (N,) ndarray
+        Noise per image coordinate of each row's resolution (NaN where not measured).
+    dof : int
+        Effective degrees of freedom of the noise estimate.
+    p_value : float
+        Runs test of the departures in time order: too few runs above and below their median
+        say the cameras' relative calibration moves in a way the model does not say (NaN with
+        too few pairs).
+    """
+
+    departure_px: FloatArray
+    sigma_px: FloatArray
+    dof: int
+    p_value: float
+
+
+def runs_test(values: npt.ArrayLike) -> float:
+    """One-sided Wald-Wolfowitz runs test: p-value of so few runs above and below the median
+    (values in time order; serial structure gives long runs). Normal approximation."""
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    above = v > np.median(v) if v.size else np.zeros(0, dtype=bool)
+    n1, n2 = int(np.sum(above)), int(np.sum(~above))
+    n = n1 + n2
+    if n1 < 2 or n2 < 2:
+        return math.nan
+    runs = 1 + int(np.sum(above[1:] != above[:-1]))
+    mean = 2.0 * n1 * n2 / n + 1.0
+    var = 2.0 * n1 * n2 * (2.0 * n1 * n2 - n) / (n * n * (n - 1.0))
+    return float(stats.norm.cdf((runs - mean) / math.sqrt(var)))
 
 
 def epipolar_noise(
     world: World,
     meas: Measurements,
     changes: Sequence[tuple[Cause, npt.ArrayLike]] = (),
-) -> tuple[FloatArray, FloatArray]:
-    """The detector's noise per image coordinate (px) of each row, from epipolar departures.
+) -> EpipolarNoise:
+    """The detector's noise per image coordinate (px), from the epipolar departures.
 
-    Returns the departures (N,) and each row's noise sigma (N,): the robust estimate of its
-    resolution's rows (NaN where a resolution has fewer than 8 usable pairs).
+    Per image resolution: the departures from one robust field (scipy ``least_squares``,
+    ``soft_l1``) in time order; sigma from the median absolute difference of successive
+    departures (a camera that moves now and then changes few of the differences), over
+    sqrt(2) twice (the difference of two departures, each of two images' noise).
     """
-    dep = _departures(world, meas, changes)
-    sigma = np.full(meas.n, np.nan)
+    gap, design, scale = _departures(world, meas, changes)
     half = np.asarray(meas.half, dtype=bool)
-    for flag in (False, True):
-        rows = (half == flag) & np.isfinite(dep)
-        if np.sum(rows) >= 8:
-            sigma[half == flag] = float(np.median(dep[rows])) / _GAUSS_MAD / math.sqrt(2.0)
-    return dep, sigma
+    dep = np.full(meas.n, np.nan)
+    sigma = np.full(meas.n, np.nan)
+    ok = np.isfinite(gap) & np.all(np.isfinite(design), axis=1) & np.isfinite(scale)
+    dof = 0
+    p_values = []
+    for flag in (False, True):  # one field per resolution: the cameras differ
+        rows = np.flatnonzero((half == flag) & ok)
+        if rows.size < 12:
+            continue
+        rows = rows[np.argsort(meas.sol[rows], kind="stable")]
+        a, b = design[rows] * scale[rows, None], gap[rows] * scale[rows]
+        start, *_ = np.linalg.lstsq(a, b, rcond=None)
+        fit = least_squares(
+            lambda p, a=a, b=b: a @ p - b,
+            start,
+            jac=lambda p, a=a: a,
+            loss="soft_l1",
+            f_scale=DEFAULT_NOISE_PX,
+        )
+        resid = (b - a @ fit.x) * math.sqrt(rows.size / (rows.size - 6))
+        dep[rows] = resid
+        sigma[rows] = float(np.median(np.abs(np.diff(resid)))) / _GAUSS_MAD / 2.0
+        dof += int(_MAD_EFFICIENCY * (rows.size - 7))
+        p_values.append(runs_test(resid))
+    finite = [p for p in p_values if math.isfinite(p)]
+    p_value = min(1.0, len(finite) * min(finite)) if finite else math.nan
+    return EpipolarNoise(dep, sigma, dof, p_value)
 
 
 def strongest_factor(
@@ -174,21 +238,29 @@ def lack_of_fit(
     """
     mask = np.asarray(train, dtype=bool)
     residual = meas.observed() - predict_changed(world, meas, changes)
-    dep, sigma = epipolar_noise(world, meas, changes)
+    noise = epipolar_noise(world, meas, changes)
+    sigma = noise.sigma_px
     test = ~mask & np.isfinite(sigma) & (sigma > 0)
     r = residual[test] / sigma[test][:, None]
     z = np.clip(r[np.isfinite(r)], -clip, clip)
-    ok_dep = np.isfinite(dep) & np.isfinite(sigma) & (sigma > 0)
-    w = np.clip(dep[ok_dep] / (math.sqrt(2.0) * sigma[ok_dep]), -clip, clip)
     test_rms = _rms_length(residual[~mask])
-    noise_rms = math.sqrt(2.0) * float(np.nanmedian(sigma)) if np.any(ok_dep) else math.nan
+    measured = np.isfinite(sigma)
+    noise_rms = math.sqrt(2.0) * float(np.median(sigma[measured])) if np.any(measured) else math.nan
     factor, rho = strongest_factor(world, meas, changes, alpha=alpha)
-    how = "epipolar departures from the field of neighbouring poses, per resolution"
-    if z.size < 4 or w.size < 8:
+    how = (
+        "epipolar departures (one robust field per resolution, extended cameras): "
+        "median successive difference in time; runs test for cameras moving"
+    )
+    if z.size < 4 or noise.dof < 8:
         return Unexplained(False, math.nan, test_rms, noise_rms, factor, rho, how)
     n_fit = max(int(np.sum(np.isfinite(residual[mask]))), 1)
-    sys2 = float(np.mean((systematic_px / sigma[ok_dep]) ** 2))
-    expected = float(np.mean(w**2)) * (1.0 + n_params / n_fit) + sys2
+    sys2 = float(np.mean((systematic_px / sigma[test]) ** 2))
+    # E[clip(Z)²] for a unit normal Z: the clipped numbers' mean square under the null
+    clipped_var = float(stats.chi2.cdf(clip**2, 3) + clip**2 * 2.0 * stats.norm.sf(clip))
+    expected = clipped_var * (1.0 + n_params / n_fit) + sys2
     f_stat = float(np.mean(z**2)) / expected
-    p_value = float(stats.f.sf(f_stat, z.size, w.size))
+    p_fit = float(stats.f.sf(f_stat, z.size, noise.dof))
+    # the residual beyond the noise, or the cameras' relative calibration moving in time
+    p_cameras = noise.p_value if math.isfinite(noise.p_value) else 1.0
+    p_value = min(1.0, 2.0 * min(p_fit, p_cameras))
     return Unexplained(bool(p_value < alpha), p_value, test_rms, noise_rms, factor, rho, how)

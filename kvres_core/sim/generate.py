@@ -131,6 +131,19 @@ def _render_image(
     return quantise(dn, sensor, bit_depth=bit_depth)
 
 
+def _pose_factors(plan: dict[str, Any], joint_angles: Any) -> dict[str, float]:
+    """The numeric factors of a planned pose, as poses.csv will hold them (driven effects)."""
+    roll, pitch = plan["attitude"]
+    out = {
+        "temperature_c": float(plan["temperature_c"]),
+        "lmst_h": round(float(plan["lmst_h"]), 4),
+        "roll_rad": float(roll),
+        "pitch_rad": float(pitch),
+    }
+    out.update({f"joint{j + 1}": float(q) for j, q in enumerate(joint_angles)})
+    return out
+
+
 def simulate(
     scenario: str = "mission",
     *,
@@ -213,7 +226,7 @@ def simulate(
     truth_poses: list[dict[str, Any]] = []
     render_seconds = 0.0
     for k, plan in enumerate(plans):
-        world = true_world(the_rig, parsed, plan["sol"])
+        world = true_world(the_rig, parsed, plan["sol"], _pose_factors(plan, joint_angles[k]))
         look, exposures, names = draw_look(rates, look_rng, the_rig.plate_radius_m, noise)
         if not noise:
             look, exposures, names = PlateLook(), (Exposure(noise=False),) * 2, ()

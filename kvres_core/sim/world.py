@@ -14,7 +14,7 @@ rendered from, which equals the nominal rig when no effect is present.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -230,8 +230,17 @@ def _camera_effect(
     return left, translate_model(right, value)
 
 
-def true_world(rig: Rig, effects: Sequence[Effect], sol: float) -> TrueWorld:
-    """The true arm, cameras and fiducials at ``sol`` under ``effects``.
+def true_world(
+    rig: Rig,
+    effects: Sequence[Effect],
+    sol: float,
+    factors: Mapping[str, float] | None = None,
+) -> TrueWorld:
+    """The true arm, cameras and fiducials at ``sol`` (and pose ``factors``) under ``effects``.
+
+    ``factors`` ({name: value}: ``temperature_c``, ``lmst_h``, ``roll_rad``, ``pitch_rad``,
+    ``joint1`` ...) are needed by driven effects; without them the world is checked only
+    (driven effects count at their reference).
 
     Raises
     ------
@@ -251,6 +260,12 @@ def true_world(rig: Rig, effects: Sequence[Effect], sol: float) -> TrueWorld:
                 f"effect {effect.cause}: joint is {effect.param('joint')}, the {rig.name} arm "
                 f"has joints 1..{rig.arm.n_joints}"
             )
+        drv = effect.driver or ""
+        if drv.startswith("joint") and int(drv[5:]) > rig.arm.n_joints:
+            raise ConfigurationError(
+                f"effect {effect.cause}: driver is {drv!r}, the {rig.name} arm has joints "
+                f"1..{rig.arm.n_joints}"
+            )
         if effect.cause == "tool_offset":
             names = [f.name for f in rig.fiducials]
             if effect.param("fiducial") not in names:
@@ -258,7 +273,9 @@ def true_world(rig: Rig, effects: Sequence[Effect], sol: float) -> TrueWorld:
                     f"effect tool_offset: fiducial is {effect.param('fiducial')!r}, the "
                     f"{rig.name} rig has {', '.join(names)}"
                 )
-    for effect, value in effects_at(effects, sol):
+    if factors is None:  # validation only: driven effects at their reference
+        effects = [dataclasses.replace(e, driver=None, per_unit=None) for e in effects]
+    for effect, value in effects_at(effects, sol, factors):
         cause = effect.cause
         if cause in ("camera_rotation", "camera_translation"):
             left, right = _camera_effect(left, right, effect, value)
