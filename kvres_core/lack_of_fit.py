@@ -126,6 +126,20 @@ def runs_test(values: npt.ArrayLike) -> float:
     return float(stats.norm.cdf((runs - mean) / math.sqrt(var)))
 
 
+def _robust_field(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Field parameters minimising the soft-L1 loss of a @ p - b (px)."""
+    start, *_ = np.linalg.lstsq(a, b, rcond=None)
+
+    def residuals(p: FloatArray) -> FloatArray:
+        return np.asarray(a @ p - b, dtype=np.float64)
+
+    def jacobian(p: FloatArray) -> FloatArray:
+        return a
+
+    fit = least_squares(residuals, start, jac=jacobian, loss="soft_l1", f_scale=DEFAULT_NOISE_PX)
+    return np.asarray(fit.x, dtype=np.float64)
+
+
 def epipolar_noise(
     world: World,
     meas: Measurements,
@@ -151,15 +165,7 @@ def epipolar_noise(
             continue
         rows = rows[np.argsort(meas.sol[rows], kind="stable")]
         a, b = design[rows] * scale[rows, None], gap[rows] * scale[rows]
-        start, *_ = np.linalg.lstsq(a, b, rcond=None)
-        fit = least_squares(
-            lambda p, a=a, b=b: a @ p - b,
-            start,
-            jac=lambda p, a=a: a,
-            loss="soft_l1",
-            f_scale=DEFAULT_NOISE_PX,
-        )
-        resid = (b - a @ fit.x) * math.sqrt(rows.size / (rows.size - 6))
+        resid = (b - a @ _robust_field(a, b)) * math.sqrt(rows.size / (rows.size - 6))
         dep[rows] = resid
         sigma[rows] = float(np.median(np.abs(np.diff(resid)))) / _GAUSS_MAD / 2.0
         dof += int(_MAD_EFFICIENCY * (rows.size - 7))
