@@ -5,7 +5,15 @@ rovers show, simulates image measurements of MER-1 IDD placements (tests/diagnos
 true projection plus Gaussian noise), diagnoses them and scores the result as the tests do:
 the top finding (or its confounded group) names the cause, the estimate lies within 3 standard
 errors and 15 % of the truth, the onset within 5 % of the sol range, the gain is positive; a
-null trial must give no finding. A pair trial must give both causes in order of strength (the
+null trial must give no finding and an ``unexplained`` verdict that is not significant. A
+driven trial hides a cause that follows a pose factor (a right camera turning with temperature,
+a joint encoder's scale error, a compliance that follows the rover's pitch; the mission's
+climate: temperature follows the season and the time of day): the top finding (or its
+confounded group) must name the cause and its factor, its per-unit rate within 3 standard
+errors and 15 %, with a positive gain. An "outside" trial hides an effect no form describes (a
+right camera jumping back and forth, a joint offset swinging as a sine): ``unexplained`` must
+be significant (and no finding of negative gain is reported). A pair trial must give both
+causes in order of strength (the
 shift each alone makes on the measured poses), each checked so against the finding of its rank
 ("named": both among the findings, in any order).
 
@@ -28,7 +36,15 @@ from kvres_core.causes import Cause
 from kvres_core.dataset import ModelSet
 from kvres_core.diagnose import Finding, diagnose
 from kvres_core.sim import Effect
-from tests.diagnose_scenes import effect_strength, make_scene
+from tests.diagnose_scenes import (
+    DRIVEN_KINDS,
+    OUTSIDE_KINDS,
+    draw_driven,
+    draw_outside,
+    effect_strength,
+    make_scene,
+    score_driven,
+)
 
 NOMINAL_COMPLIANCE = {2: 6.13e-4, 3: 2.491e-3}
 
@@ -99,18 +115,34 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=10, help="trials per scenario")
     parser.add_argument("--poses", type=int, default=200)
     parser.add_argument("--noise-px", type=float, default=0.2)
+    parser.add_argument(
+        "--only", default="", help="comma-separated scenario prefixes (default: all)"
+    )
     args = parser.parse_args()
     kinds = ["camera_rotation", "joint_offset", "joint_compliance", "tool_offset", "link_length"]
     scenarios = [(k, t) for k in kinds for t in ("constant", "onset", "drift")]
     scenarios += [("pair", "constant"), ("null", "constant")]
+    scenarios += [("driven", name) for name in DRIVEN_KINDS]
+    scenarios += [("outside", name) for name in OUTSIDE_KINDS]
+    scenarios += [("null", "mission")]
+    prefixes = [p for p in args.only.split(",") if p]
     tally: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
     start = time.perf_counter()
     for s_index, (kind, timing) in enumerate(scenarios):
         name = f"{kind}/{timing}" if kind not in ("pair", "null") else kind
+        name = timing if kind in ("driven", "outside") else name
+        name = "null/mission" if (kind, timing) == ("null", "mission") else name
+        if prefixes and not any(name.startswith(p) for p in prefixes):
+            continue
+        climate = "mission" if kind in ("driven", "outside") or timing == "mission" else "random"
         for seed in range(args.seeds):
             rng = np.random.default_rng(1000 * s_index + seed)
             if kind == "null":
                 effects: list[Effect] = []
+            elif kind == "driven":
+                effects = [draw_driven(timing, rng, pitch_sd_rad=0.08 / np.sqrt(3.0))]
+            elif kind == "outside":
+                effects = [draw_outside(timing, rng)]
             elif kind == "pair":
                 a, b = rng.choice(len(kinds), size=2, replace=False)
                 effects = [draw(kinds[a], rng, "constant"), draw(kinds[b], rng, "constant")]
@@ -118,7 +150,7 @@ def main() -> None:
                 effects = [draw(kind, rng, timing)]
             scene = make_scene(
                 effects, seed=seed + 7919 * s_index, n_poses=args.poses, pose_seed=seed % 4,
-                noise_px=args.noise_px,
+                noise_px=args.noise_px, climate=climate,
             )  # fmt: skip
             w = scene.nominal
             assert w.left is not None and w.right is not None
@@ -128,10 +160,25 @@ def main() -> None:
             )  # fmt: skip
             row = tally[name]
             row["trials"] += 1
+            flagged = result.unexplained is not None and result.unexplained.significant
             if kind == "null":
-                row["hit"] += int(not result.findings)
+                row["named"] += int(not result.findings)
+                row["unexpl"] += int(not flagged)
+                row["hit"] += int(not result.findings and not flagged)
+                continue
+            if kind == "outside":
+                row["unexpl"] += int(flagged)
+                row["gain"] += int(all(f.gain > 0 for f in result.findings))
+                row["hit"] += int(flagged and all(f.gain > 0 for f in result.findings))
                 continue
             if not result.findings:
+                continue
+            if kind == "driven":
+                checks = score_driven(result.findings[0], effects[0])
+                for k in ("named", "estimate", "gain"):
+                    row[k] += int(checks[k])
+                row["onset"] += int(checks["named"])
+                row["hit"] += int(checks["named"] and checks["estimate"] and checks["gain"])
                 continue
             if kind == "pair":
                 # as the test: the i-th strongest effect is the i-th finding, checked in full
@@ -154,15 +201,26 @@ def main() -> None:
             row["hit"] += int(all(checks.values()))
     elapsed = time.perf_counter() - start
     print(f"diagnosis hit rate, {args.seeds} seeds x {args.poses} poses, {args.noise_px} px noise")
-    print(f"{'scenario':30s} {'trials':>6s} {'named':>6s} {'estim.':>6s} {'onset':>6s} "
-          f"{'gain':>6s} {'hit':>6s}")  # fmt: skip
+    print(f"{'scenario':36s} {'trials':>6s} {'named':>6s} {'estim.':>6s} {'onset':>6s} "
+          f"{'gain':>6s} {'unexpl':>6s} {'hit':>6s}")  # fmt: skip
+    nan = float("nan")
     for name, row in tally.items():
         t = row["trials"]
-        cells = [row.get(k, 0) / t for k in ("named", "estimate", "onset", "gain", "hit")]
-        if name == "null":
-            cells = [float("nan")] * 4 + [row["hit"] / t]
-        print(f"{name:30s} {t:6d} " + " ".join(f"{c:6.2f}" for c in cells))
-    print(f"null: 'hit' = share of trials with no finding; {elapsed:.0f} s in all")
+        cells = [row.get(k, 0) / t for k in ("named", "estimate", "onset", "gain")]
+        cells += [nan, row["hit"] / t]
+        if name.startswith("null"):
+            cells = [row["named"] / t, nan, nan, nan, row["unexpl"] / t, row["hit"] / t]
+        elif name in OUTSIDE_KINDS:
+            cells = [nan, nan, nan, row["gain"] / t, row["unexpl"] / t, row["hit"] / t]
+        print(f"{name:36s} {t:6d} " + " ".join(f"{c:6.2f}" for c in cells))
+    nulls = [row for name, row in tally.items() if name.startswith("null")]
+    n_null = sum(r["trials"] for r in nulls)
+    print(
+        f"null: 'named' = share with no finding, 'unexpl' = share not flagged unexplained, "
+        f"'hit' = both ({sum(r['hit'] for r in nulls)} of {n_null} null trials); driven: "
+        "'named' = cause and factor, 'estim.' = per-unit rate; outside: 'gain' = no finding "
+        f"of gain <= 0, 'unexpl' = flagged unexplained; {elapsed:.0f} s in all"
+    )
 
 
 if __name__ == "__main__":

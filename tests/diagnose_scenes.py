@@ -9,8 +9,10 @@ of the true plate centre through the true cameras plus Gaussian noise.
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -22,6 +24,7 @@ from kvres_core.causes import (
     predict_changed,
     world_from_models,
 )
+from kvres_core.findings import Finding
 from kvres_core.sim import Effect, effect_value, mer_rig, parse_effect, true_world
 from kvres_core.sim.poses import sample_poses
 from kvres_core.sim.world import Rig
@@ -146,3 +149,88 @@ def effect_strength(world: World, meas: Measurements, effect: Effect) -> float:
     )
     shift = predict_changed(world, meas, [(Cause(effect.cause, effect.params), value)])
     return float(np.nansum((shift - predict(world, meas)) ** 2))
+
+
+#: the driven effects the tests and benchmarks hide, by name: (cause, driver)
+DRIVEN_KINDS = {
+    "camera_rotation(right)/temperature": ("camera_rotation", "temperature_c"),
+    "joint_offset/scale": ("joint_offset", "own joint"),
+    "joint_compliance/pitch": ("joint_compliance", "pitch_rad"),
+}
+#: effects outside every form of the diagnosis
+OUTSIDE_KINDS = ("camera_rotation(right)/flip", "joint_offset/periodic")
+
+
+def _unit(rng: np.random.Generator) -> np.ndarray:
+    v = rng.normal(size=3)
+    return np.asarray(v / np.linalg.norm(v))
+
+
+def draw_driven(name: str, rng: np.random.Generator, *, pitch_sd_rad: float = 0.05) -> Effect:
+    """A random effect that follows a pose factor, at real-rover size.
+
+    ``camera_rotation(right)/temperature``: the right camera turns 0.01-0.02 degrees per
+    kelvin about a random axis; ``joint_offset/scale``: a joint's encoder reads 0.2-0.6 % long
+    or short (offset = per_unit x its own angle); ``joint_compliance/pitch``: a joint's
+    compliance changes by 30-100 % of its nominal value per ``pitch_sd_rad`` of rover pitch.
+    """
+    cause, driver = DRIVEN_KINDS[name]
+    sign = float(rng.choice([-1.0, 1.0]))
+    if cause == "camera_rotation":
+        rate = tuple(float(x) for x in _unit(rng) * np.radians(rng.uniform(0.01, 0.02)))
+        return Effect(cause, (("camera", "right"),), (0.0,) * 3, driver=driver, per_unit=rate,
+                      reference=-40.0)  # fmt: skip
+    if cause == "joint_offset":
+        joint = int(rng.integers(1, 6))
+        return Effect(cause, (("joint", joint),), (0.0,), driver=f"joint{joint}",
+                      per_unit=(sign * float(rng.uniform(0.002, 0.006)),))  # fmt: skip
+    compliance = _rig().arm.compliance_rad_per_nm
+    joint = int(rng.choice(np.flatnonzero(compliance > 0.0))) + 1
+    rate = sign * float(rng.uniform(0.3, 1.0)) * float(compliance[joint - 1]) / pitch_sd_rad
+    return Effect(cause, (("joint", joint),), (0.0,), driver=driver, per_unit=(rate,))
+
+
+def draw_outside(name: str, rng: np.random.Generator) -> Effect:
+    """An effect no form of the diagnosis describes: the right camera jumping back and forth
+    between two positions 0.1-0.3 degrees apart every 100-160 sols, or a joint offset of
+    2-5 mrad swinging as a sine of period 150-250 sols."""
+    if name == "camera_rotation(right)/flip":
+        value = tuple(float(x) for x in _unit(rng) * np.radians(rng.uniform(0.05, 0.15)))
+        return Effect("camera_rotation", (("camera", "right"),), value,
+                      period_sol=float(rng.uniform(100, 160)))  # fmt: skip
+    joint = int(rng.integers(1, 6))
+    return Effect("joint_offset", (("joint", joint),), (float(rng.uniform(2e-3, 5e-3)),),
+                  period_sol=float(rng.uniform(150, 250)), wave="sine")  # fmt: skip
+
+
+def score_driven(finding: Finding, effect: Effect) -> dict[str, Any]:
+    """The checks of a driven effect: the finding (or its confounded group) names the cause
+    and its factor; its per-unit rate lies within 3 standard errors and 15 % of the truth (a
+    confounded stand-in: 15 %); the gain is positive. With the errors measured."""
+    target = Cause(effect.cause, effect.params)
+    truth = np.asarray(effect.per_unit, dtype=np.float64)
+    out: dict[str, Any] = {
+        "named": False,
+        "estimate": False,
+        "gain": finding.gain > 0.0,
+        "z": math.nan,
+        "rel": math.nan,
+        "gain_value": float(finding.gain),
+    }
+    if finding.cause == target and finding.driver == effect.driver:
+        est, se = finding.per_unit, finding.per_unit_stderr
+        out["named"] = True
+    else:
+        match = [c for c in finding.confounded_with
+                 if c.cause == target and c.driver == effect.driver]  # fmt: skip
+        if not match:
+            return out
+        est, se = match[0].per_unit, None
+        out["named"] = True
+    if est is None:
+        return out
+    out["rel"] = float(np.linalg.norm(est - truth) / np.linalg.norm(truth))
+    if se is not None:
+        out["z"] = float(np.max(np.abs(est - truth) / np.maximum(se, 1e-300)))
+    out["estimate"] = bool(out["rel"] <= 0.15 and (se is None or out["z"] <= 3.0))
+    return out
