@@ -91,6 +91,7 @@ __all__ = [
     "Diagnosis",
     "Finding",
     "Term",
+    "confirm_findings",
     "diagnose",
     "held_out_summary",
     "split_train_test",
@@ -310,16 +311,20 @@ class _Judged:
     changes_all: list[tuple[Cause, FloatArray]]
 
 
-def _held_out_gains(
+def confirm_findings(
     drafts: Sequence[Finding],
     world: World,
     test: Measurements,
     held_nominal: Mapping[str, float],
     spec_mm: float,
 ) -> tuple[list[Finding], list[Finding], Mapping[str, float]]:
-    """Cumulative held-out residual and gain of each draft, strongest first; a draft that does
-    not lower the held-out mean residual below that of the ones kept before it (or leaves the
-    gain at or below zero) is not confirmed."""
+    """Judge findings (strongest first) on held-out measurements ``test``: the confirmed ones
+    and the others, each with its cumulative held-out mean residual and gain, and the held-out
+    summary of the confirmed model.
+
+    A finding that does not lower the held-out mean residual below that of the ones confirmed
+    before it, or leaves the gain at or below zero, is not confirmed.
+    """
     factors = test.factors()
     nominal = held_nominal["mean_mm"]
     kept: list[Finding] = []
@@ -368,7 +373,7 @@ def _fit_and_judge(
             refine_iterations=refine_iterations,
             systematic_px=systematic_px,
         )
-        kept, dropped, held_after = _held_out_gains(drafts, world, test, held_nominal, spec_mm)
+        kept, dropped, held_after = confirm_findings(drafts, world, test, held_nominal, spec_mm)
         if not dropped:
             break
         not_confirmed += dropped

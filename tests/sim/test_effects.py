@@ -100,3 +100,53 @@ def test_nuisance_rates_scale_and_refuse_rates_over_one() -> None:
     assert scaled.out_of_view == pytest.approx(0.1)
     with pytest.raises(ConfigurationError, match="nuisance rate specular is"):
         NuisanceRates().scaled(20.0)
+
+
+def test_driven_effect_follows_its_factor_from_the_reference() -> None:
+    e = parse_effect(
+        "camera_rotation:camera=right,driver=temperature_c,per_unit=[0,2.6e-4,0],reference=-40"
+    )
+    assert (e.driver, e.per_unit, e.reference) == ("temperature_c", (0.0, 2.6e-4, 0.0), -40.0)
+    assert effect_value(e, 5, {"temperature_c": -40.0}) == pytest.approx([0.0, 0.0, 0.0])
+    assert effect_value(e, 5, {"temperature_c": -30.0}) == pytest.approx([0.0, 2.6e-3, 0.0])
+    assert effect_from_dict(effect_to_dict(e)) == e
+    assert effect_to_dict(e)["driver"] == {
+        "factor": "temperature_c",
+        "reference": -40.0,
+        "per_unit": {"rotation_rad": [0.0, 2.6e-4, 0.0]},
+    }
+    with pytest.raises(ConfigurationError, match="driver is 'temperature_c', the pose has"):
+        effect_value(e, 5, {"lmst_h": 12.0})
+
+
+def test_encoder_scale_error_is_an_offset_proportional_to_the_angle() -> None:
+    e = parse_effect("joint_offset:joint=2,driver=joint2,per_unit=0.004")
+    assert effect_value(e, 0, {"joint2": 1.5})[0] == pytest.approx(0.006)
+    assert effect_value(e, 0, {"joint2": -0.5})[0] == pytest.approx(-0.002)
+
+
+def test_wave_effects_jump_or_swing_with_their_period() -> None:
+    square = parse_effect("camera_translation:camera=left,translation_m=[0,0.002,0],period_sol=100")
+    assert [effect_value(square, s)[1] for s in (10, 60, 110)] == [0.002, -0.002, 0.002]
+    sine = parse_effect("joint_offset:joint=1,offset_rad=0.003,period_sol=200,wave=sine")
+    assert effect_value(sine, 50)[0] == pytest.approx(0.003)
+    assert effect_from_dict(effect_to_dict(sine)) == sine
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("joint_offset:joint=2,driver=humidity,per_unit=0.1", "driver is 'humidity'"),
+        ("joint_offset:joint=2,driver=joint2", "driver and per_unit must be given together"),
+        ("joint_offset:joint=2,per_unit=0.1", "driver and per_unit must be given together"),
+        ("joint_offset:joint=2,offset_rad=0.1,reference=3", "reference needs a driver"),
+        ("joint_offset:joint=2,driver=joint2,per_unit=[1,2]", "per_unit is '\\[1,2\\]'"),
+        ("joint_offset:joint=2,offset_rad=0.1,period_sol=-5", "period_sol is '-5'"),
+        ("joint_offset:joint=2,offset_rad=0.1,wave=sine", "wave needs period_sol"),
+        ("joint_offset:joint=2,offset_rad=0.1,period_sol=9,wave=saw", "wave is 'saw'"),
+    ],
+)
+def test_driver_and_wave_errors_name_the_problem(text: str, message: str) -> None:
+    with pytest.raises(ConfigurationError, match=message) as info:
+        parse_effect(text)
+    assert repr(text) in str(info.value)

@@ -152,3 +152,18 @@ def test_effect_on_a_missing_joint_or_fiducial_is_refused() -> None:
         true_world(RIG, [parse_effect("joint_offset:joint=6,offset_rad=0.1")], 0)
     with pytest.raises(ConfigurationError, match="fiducial is 'triad1'"):
         true_world(RIG, [parse_effect("tool_offset:fiducial=triad1,translation_m=[0,0,0]")], 0)
+
+
+def test_driven_effect_needs_the_pose_factors_and_follows_them() -> None:
+    effect = parse_effect("joint_offset:joint=2,driver=joint2,per_unit=0.004")
+    checked = true_world(RIG, [effect], 0)  # validation only: at its reference
+    assert checked.arm == RIG.arm
+    world = true_world(RIG, [effect], 0, {"joint2": 0.5})
+    offset = world.arm.theta_offset_rad[1] - RIG.arm.theta_offset_rad[1]
+    assert offset == pytest.approx(0.002)
+
+
+def test_driver_on_a_joint_the_arm_lacks_is_refused() -> None:
+    effect = parse_effect("joint_offset:joint=2,driver=joint9,per_unit=0.004")
+    with pytest.raises(ConfigurationError, match="driver is 'joint9', the merb arm has joints"):
+        true_world(RIG, [effect], 0)
