@@ -21,6 +21,11 @@ shared with other work; the default of 2 seeds takes about 12 to 30::
 
     .venv/bin/python benchmarks/bench_diagnose_rendered.py --seeds 2 --poses 60 --workers 2
     .venv/bin/python benchmarks/bench_diagnose_rendered.py --scenarios joint_offset/onset,null
+
+Driven trials (a right camera turning with temperature, a joint encoder's scale error, a
+compliance that follows the rover's pitch) are scored on the per-unit rate; "outside" trials
+(a camera jumping back and forth, a periodic joint offset) must be flagged ``unexplained``
+with no finding of negative gain; null trials must give no finding and nothing unexplained.
 """
 
 from __future__ import annotations
@@ -47,7 +52,7 @@ from kvres_core.diagnose_results import diagnose_results
 from kvres_core.findings import Finding
 from kvres_core.pipeline import process_dataset
 from kvres_core.sim import Effect, NuisanceRates, mer_rig, simulate
-from tests.diagnose_scenes import effect_strength
+from tests.diagnose_scenes import draw_driven, draw_outside, effect_strength, score_driven
 
 #: (scenario name, cause, timing); "pair" draws two different single causes, "null" none
 SCENARIOS: tuple[tuple[str, str, str], ...] = (
@@ -66,6 +71,11 @@ SCENARIOS: tuple[tuple[str, str, str], ...] = (
     ("pair", "pair", "constant"),
     ("null", "null", "constant"),
     ("null#2", "null", "constant"),
+    ("camera_rotation(right)/temperature", "driven", "camera_rotation(right)/temperature"),
+    ("joint_offset/scale", "driven", "joint_offset/scale"),
+    ("joint_compliance/pitch", "driven", "joint_compliance/pitch"),
+    ("camera_rotation(right)/flip", "outside", "camera_rotation(right)/flip"),
+    ("joint_offset/periodic", "outside", "joint_offset/periodic"),
 )
 #: single causes a "pair" trial draws from
 PAIRABLE = ("camera_rotation:right", "joint_offset", "joint_compliance", "tool_offset")
@@ -176,6 +186,10 @@ def trial(
     rng = np.random.default_rng([s_index, seed])
     if kind == "null":
         effects: list[Effect] = []
+    elif kind == "driven":
+        effects = [draw_driven(timing, rng, pitch_sd_rad=0.04)]
+    elif kind == "outside":
+        effects = [draw_outside(timing, rng)]
     elif kind == "pair":
         a, b = rng.choice(len(PAIRABLE), size=2, replace=False)
         effects = [draw(PAIRABLE[a], rng, "constant"), draw(PAIRABLE[b], rng, "constant")]
@@ -204,19 +218,35 @@ def trial(
     row: dict[str, Any] = {
         "scenario": scenario,
         "seed": seed,
-        "effects": [(e.cause, e.params, e.estimate, e.onset_sol, e.drift_per_sol) for e in effects],
+        "effects": [
+            (e.cause, e.params, e.estimate, e.onset_sol, e.drift_per_sol, e.driver, e.per_unit)
+            for e in effects
+        ],
         "accepted": 0 if outcome.measurements is None else outcome.measurements.n,
         "ok": d.ok,
-        "findings": [f.cause.label for f in d.findings],
+        "findings": [f"{f.cause.label}/{f.driver or f.form}" for f in d.findings],
+        "not_confirmed": len(d.not_confirmed),
         "seconds": time.perf_counter() - start,
     }
+    flagged = d.unexplained is not None and d.unexplained.significant
+    row["unexplained"] = flagged
+    row["unexplained_p"] = d.unexplained.p_value if d.unexplained is not None else math.nan
     if kind == "null":
-        row["hit"] = d.ok and not d.findings
+        row["hit"] = d.ok and not d.findings and not flagged
+        return row
+    if kind == "outside":
+        row["gain"] = all(f.gain > 0.0 for f in d.findings)
+        row["hit"] = d.ok and flagged and row["gain"]
         return row
     if not d.findings:
         row.update(hit=False, named=False)
         return row
     span = (float(min(sols)), float(max(sols)))
+    if kind == "driven":
+        checks = score_driven(d.findings[0], effects[0])
+        row.update(checks)
+        row["hit"] = all(checks[k] for k in ("named", "estimate", "gain"))
+        return row
     if kind == "pair":
         # as the test: the i-th strongest effect (by the shift it alone makes on the measured
         # poses) is named by the i-th finding, with its estimate, onset and gain
@@ -247,6 +277,7 @@ def trial(
 def _checks(row: dict[str, Any]) -> str:
     """The failed checks of a trial and its errors, for ``--verbose``."""
     failed = [k for k in ("named", "estimate", "onset", "gain") if k in row and not row[k]]
+    failed += [] if row.get("unexplained", True) else ["unexplained"]
     errors = ", ".join(
         f"{k}={row[k]:.3g}"
         for k in ("z", "rel", "onset_err")
@@ -304,7 +335,7 @@ def main() -> None:
     )
     print(
         f"{'scenario':30s} {'trials':>6s} {'hits':>5s} {'named':>5s} {'|err|/se':>8s} "
-        f"{'rel.err':>7s} {'onset±':>6s} {'gain':>6s} {'accept':>6s}"
+        f"{'rel.err':>7s} {'onset±':>6s} {'gain':>6s} {'accept':>6s} {'unexpl':>6s}"
     )
     nulls: list[dict[str, Any]] = []
     for name, _, _ in SCENARIOS:
@@ -321,16 +352,23 @@ def main() -> None:
             _cell(_median([r.get("onset_err", math.nan) for r in group]), "6.0f"),
             _cell(_median([r.get("gain_value", math.nan) for r in group]), "6.2f"),
             _cell(_median([float(r["accepted"]) for r in group]), "6.0f"),
+            f"{sum(bool(r.get('unexplained')) for r in group):6d}",
         ]
         named_text = "-" if name.startswith("null") else str(named)
         print(f"{name:30s} {len(group):6d} {hits:5d} {named_text:>5s} " + " ".join(cells))
     if nulls:
         false = sum(not r["hit"] for r in nulls)
-        print(f"null false-discovery rate: {false}/{len(nulls)} = {false / len(nulls):.2f}")
+        found = sum(bool(r["findings"]) for r in nulls)
+        flagged = sum(bool(r["unexplained"]) for r in nulls)
+        print(
+            f"null missions: {len(nulls) - false} of {len(nulls)} clean; {found} with a finding, "
+            f"{flagged} flagged unexplained (false-discovery rate {false / len(nulls):.2f})"
+        )
     print(
         "medians over trials: |err|/se = largest component error in standard errors, rel.err ="
-        " |estimate - truth| / |truth|, onset± in sols, gain of the top finding, accept = "
-        f"accepted detections; {elapsed:.0f} s in all"
+        " |estimate - truth| / |truth| (driven: of the per-unit rate), onset± in sols, gain of"
+        " the top finding, accept = accepted detections, unexpl = trials flagged unexplained"
+        f" (outside every form: must be all); {elapsed:.0f} s in all"
     )
 
 

@@ -42,6 +42,7 @@ __all__ = [
     "diagnosis_section",
     "measurements_from_results",
     "save_extended_model",
+    "separating_data",
     "structure_data",
 ]
 
@@ -179,18 +180,96 @@ def structure_data(result: DatasetDiagnosis, *, bins: int = 8) -> dict[str, Any]
         changes=diagnosis.changes(meas.sol, meas.factors()),
         normals=normals,
     )
-    trends = factor_trends(nominal, bins=bins)
-    clean_trends = {
-        name: {**t, "strongest": [t["strongest"][0], float(t["strongest"][1])]}
-        for name, t in trends.items()
-    }
+
+    def clean(trends: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+        return {
+            name: {**t, "strongest": [t["strongest"][0], float(t["strongest"][1])]}
+            for name, t in trends.items()
+        }
+
     return {
         "pose_id": list(meas.pose_id or ()),
         "train": [bool(x) for x in diagnosis.train],
         "nominal": nominal.to_dict(),
         "extended": extended.to_dict(),
-        "trends": clean_trends,
+        "trends": clean(factor_trends(nominal, bins=bins)),
+        "extended_trends": clean(factor_trends(extended, bins=bins)),
+        "separate": separating_data(diagnosis, meas),
     }
+
+
+_FACTOR_WORDS = {
+    "temperature_c": "temperature",
+    "lmst_h": "time of day",
+    "roll_rad": "rover roll",
+    "pitch_rad": "rover pitch",
+    "sol": "time (sol)",
+}
+
+
+def _words(name: str | None) -> str:
+    if name is None:
+        return "time"
+    if name.startswith("joint"):
+        return f"joint {name[5:]}'s angle"
+    return _FACTOR_WORDS.get(name, name)
+
+
+def _parting_poses(a: str, b: str, values: dict[str, np.ndarray]) -> str:
+    """What poses would tell factor ``a`` from factor ``b``."""
+    pair = {a, b}
+    if pair == {"temperature_c", "lmst_h"}:
+        lo, hi = np.nanmin(values["lmst_h"]), np.nanmax(values["lmst_h"])
+        return (
+            f"poses in the morning or evening (outside {lo:.1f}-{hi:.1f} h local time), or at "
+            "the same hour in another season, would tell temperature from time of day"
+        )
+    other = b if a.startswith("joint") else a
+    if other in values and np.any(np.isfinite(values[other])):
+        lo, hi = np.nanmin(values[other]), np.nanmax(values[other])
+        return (
+            f"poses outside {lo:.3g}..{hi:.3g} of {_words(other)}, or at the same "
+            f"{_words(other)} with another {_words(b if other == a else a)}, would tell them apart"
+        )
+    return f"poses where {_words(a)} and {_words(b)} do not move together would tell them apart"
+
+
+def separating_data(diagnosis: Diagnosis, meas: Measurements) -> list[str]:
+    """Plain sentences: for each finding the diagnosis is unsure of, what data would separate
+    its candidates; and what the unexplained part of the residual follows."""
+    values = {**meas.factors(), "sol": meas.sol}
+    out: list[str] = []
+    for i, f in enumerate(diagnosis.findings):
+        for c in f.confounded_with:
+            if c.cause == f.cause and f.driver and c.driver:
+                out.append(
+                    f"Finding {i + 1}: {f.cause.label} follows {_words(f.driver)} or "
+                    f"{_words(c.driver)} equally well here; "
+                    + _parting_poses(f.driver, c.driver, values)
+                    + "."
+                )
+            elif c.cause != f.cause:
+                span = (
+                    "joint angles and rover attitudes" if "base" in c.cause.cause else "arm poses"
+                )
+                out.append(
+                    f"Finding {i + 1}: {f.cause.label} and {c.cause.label} move the target "
+                    f"alike over these poses; a wider spread of {span} would tell them apart."
+                )
+    u = diagnosis.unexplained
+    if u is not None and u.significant:
+        if u.strongest_factor is not None:
+            out.append(
+                f"What is left follows {_words(u.strongest_factor)} (rank correlation "
+                f"{u.correlation:.2f}): poses over a wider range of it would show its form."
+            )
+        else:
+            out.append(
+                "What is left follows no single factor: an effect outside every form (a camera "
+                "that moves back and forth, a periodic error); more poses spread in time would "
+                "show its pattern."
+            )
+    return out
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,7 @@ import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -24,6 +25,8 @@ from kvres_core.causes import (
     predict_changed,
     world_from_models,
 )
+from kvres_core.dataset import DatasetMeta, Measurement, ModelSet, write_dataset
+from kvres_core.dataset import Pose as DatasetPose
 from kvres_core.findings import Finding
 from kvres_core.sim import Effect, effect_value, mer_rig, parse_effect, true_world
 from kvres_core.sim.poses import sample_poses
@@ -234,3 +237,48 @@ def score_driven(finding: Finding, effect: Effect) -> dict[str, Any]:
         out["z"] = float(np.max(np.abs(est - truth) / np.maximum(se, 1e-300)))
     out["estimate"] = bool(out["rel"] <= 0.15 and (se is None or out["z"] <= 3.0))
     return out
+
+
+def write_measured_dataset(
+    root: Path,
+    effects: Sequence[str | Effect],
+    *,
+    seed: int,
+    n_poses: int = 120,
+    climate: str = "random",
+    noise_px: float = 0.2,
+) -> Path:
+    """A v1 folder whose measurements.csv holds the noisy true projections of a scene."""
+    scene = make_scene(effects, seed=seed, n_poses=n_poses, pose_seed=0, climate=climate,
+                       noise_px=noise_px)  # fmt: skip
+    rig = _rig()
+    m = scene.measurements
+    if m.uv_left is None or m.uv_right is None or m.attitude_rad is None or m.pose_id is None:
+        raise ValueError("a scene has image positions, attitudes and pose ids")
+    lmst = m.factor("lmst_h")
+    temperature = m.factor("temperature_c")
+    poses, measurements = [], []
+    for i, key in enumerate(m.pose_id):
+        poses.append(
+            DatasetPose(
+                key,
+                int(m.sol[i]),
+                "full",
+                m.joint_angles[i],
+                lmst_h=float(lmst[i]),
+                temperature_c=float(temperature[i]),
+                roll_rad=float(m.attitude_rad[i, 0]),
+                pitch_rad=float(m.attitude_rad[i, 1]),
+            )
+        )
+        for camera, uv in (("left", m.uv_left[i]), ("right", m.uv_right[i])):
+            measurements.append(Measurement(key, camera, "mbcp", float(uv[0]), float(uv[1])))
+    return write_dataset(
+        root,
+        meta=DatasetMeta(name=root.name, rig="merb"),
+        fiducials=rig.fiducials,
+        arm=rig.arm,
+        model_sets=[ModelSet("atlo", rig.left, rig.right)],
+        poses=poses,
+        measurements=measurements,
+    )

@@ -1,5 +1,7 @@
 /* Diagnosis page: start a diagnose job, then show its findings (estimates, uncertainties,
-   gain), the residual against each factor, the image-plane residual fields of both cameras
+   gain, the factor a finding follows), the unexplained verdict in words with its plot and what
+   data would separate unsure candidates, each driven finding against its factor, the residual
+   against each factor, the image-plane residual fields of both cameras
    and the 3D components; click a point to open its pose in the review page. */
 "use strict";
 
@@ -13,6 +15,17 @@
 
   const fmt = (v) => (v === null || v === undefined ? "–" : Array.isArray(v) ? "[" + v.map((x) => Number(x).toPrecision(3)).join(", ") + "]" : Number(v).toPrecision(3));
   const label = (f) => `${f.cause}(${Object.entries(f.params).map(([k, v]) => `${k}=${v}`).join(", ")})`;
+  const encoderScale = (f) => f.driver && f.cause === "joint_offset" && f.driver.factor === `joint${f.params.joint}`;
+
+  function follows(f) {
+    if (!f.driver) return "–";
+    const key = Object.keys(f.driver.per_unit)[0];
+    const rate = `${fmt(f.driver.per_unit[key])} ± ${fmt(f.driver.per_unit_stderr[key])} per unit of ${f.driver.factor} (from ${fmt(f.driver.reference)})`;
+    if (!encoderScale(f)) return rate;
+    const pct = 100 * f.driver.per_unit[key];
+    return `${rate}: an encoder scale error, joint ${f.params.joint} reads ${Math.abs(pct).toFixed(2)} % ${pct > 0 ? "short" : "long"}`;
+  }
+  const groupText = (c) => `${label(c)}${c.driver ? ` following ${c.driver.factor}` : ""}: ${fmt(Object.values(c.estimate)[0])}`;
 
   function reviewLink(i) {
     const det = doc.detection_id && doc.detection_id[i];
@@ -35,13 +48,19 @@
       const key = Object.keys(f.estimate)[0];
       const onset = f.onset_sol === null ? "throughout" : `${f.onset_sol}` + (f.onset_sol_range ? ` (${f.onset_sol_range[0]}–${f.onset_sol_range[1]})` : "");
       const drift = f.drift_per_sol === null ? "–" : `${fmt(f.drift_per_sol)} ± ${fmt(f.drift_stderr)}`;
-      const group = f.confounded_with.map((c) => `${label(c)}: ${fmt(Object.values(c.estimate)[0])}`).join("; ") || "–";
+      const group = f.confounded_with.map(groupText).join("; ") || "–";
       return el("tr", { class: "finding" }, el("td", {}, i + 1), el("td", {}, label(f)),
         el("td", {}, `${key} = ${fmt(f.estimate[key])} ± ${fmt(f.stderr[key])}`), el("td", {}, onset), el("td", {}, drift),
+        el("td", { class: "follows" }, follows(f)),
         el("td", {}, num(f.test_mean_mm_after)), el("td", {}, num(f.gain)), el("td", {}, group));
     });
     document.querySelector("#findings tbody").replaceChildren(...rows);
     document.getElementById("no-findings").hidden = d.findings.length > 0;
+    const dropped = d.not_confirmed || [];
+    const nc = document.getElementById("not-confirmed");
+    nc.hidden = dropped.length === 0;
+    nc.textContent = dropped.length ? "Not confirmed (selected on the training poses, but no better on held-out data, so not reported): " +
+      dropped.map((f) => `${label(f)}${f.driver ? ` following ${f.driver.factor}` : ""}, gain ${num(f.gain)}`).join("; ") : "";
     const ext = doc.extended || {};
     document.getElementById("save-extended").hidden = !(ext.arm || ext.models);
   }
@@ -126,6 +145,54 @@
       ["x", "y", "z"].map((a) => ({ label: `${a} (mm)`, colour: colours[a], values: s.residuals[`${a}_mm`] })), "sol", "residual (mm)");
   }
 
+  function verdict() {
+    const u = doc.diagnosis.unexplained;
+    const text = document.getElementById("unexplained-verdict");
+    if (!u) { text.textContent = "No verdict: the detector's noise could not be measured from these data."; return null; }
+    const p = u.p_value === null ? "–" : Number(u.p_value).toPrecision(2);
+    const sizes = `the held-out residual of the extended model is ${num(u.test_rms_px)} px per image point, the detector's own noise ${num(u.noise_rms_px)} px (measured from the data: ${u.noise_from || "epipolar departures"})`;
+    if (!u.significant) {
+      text.textContent = `Nothing is left unexplained: ${sizes}; the noise explains it (p = ${p}).`;
+    } else {
+      const what = u.strongest_factor ? `What is left follows ${u.strongest_factor} most (rank correlation ${num(u.correlation)}).` : "What is left follows no single factor: an effect outside every form the diagnosis knows.";
+      text.textContent = `Something is still unexplained: ${sizes}, more than the noise explains (p = ${p}). ${what}`;
+    }
+    text.className = u.significant ? "unexplained-yes" : "unexplained-no";
+    return u.strongest_factor || "sol";
+  }
+
+  function unexplainedPlot(factor) {
+    const s = doc.structure;
+    const trend = (s.extended_trends || {})[factor];
+    const comp = trend && trend.strongest[0] ? trend.strongest[0] : "residual_mm";
+    scatter(document.getElementById("unexplained-plot"), s.extended.factors[factor],
+      [{ label: `extended: ${comp}`, colour: colours.extended, values: s.extended.residuals[comp] }], factor, comp);
+  }
+
+  function separate() {
+    const items = (doc.structure.separate || []).map((t) => el("li", {}, t));
+    document.getElementById("separate").replaceChildren(...items);
+  }
+
+  function driven() {
+    const s = doc.structure;
+    const list = doc.diagnosis.findings.filter((f) => f.driver && s.nominal.factors[f.driver.factor]);
+    document.getElementById("driven-card").hidden = list.length === 0;
+    const holder = document.getElementById("driven-plots");
+    holder.replaceChildren();
+    list.forEach((f) => {
+      const factor = f.driver.factor;
+      const trend = (s.trends || {})[factor];
+      const comp = trend && trend.strongest[0] ? trend.strongest[0] : "residual_mm";
+      const title = el("h3", {}, `${label(f)} against ${factor}: ${comp}${encoderScale(f) ? " (an encoder scale error)" : ""}`);
+      const plot = el("div", { class: "plot driven-plot" });
+      holder.append(title, plot);
+      scatter(plot, s.nominal.factors[factor],
+        [{ label: "nominal", colour: colours.nominal, values: s.nominal.residuals[comp] },
+         { label: "extended", colour: colours.extended, values: s.extended.residuals[comp] }], factor, comp);
+    });
+  }
+
   function trends() {
     const rows = Object.entries(doc.structure.trends || {}).map(([name, t]) =>
       el("tr", {}, el("td", {}, name), el("td", {}, t.strongest[0]), el("td", {}, num(t.strongest[1]))));
@@ -136,12 +203,14 @@
     document.getElementById("diagnosis").hidden = false;
     plots.forEach((u) => u.destroy()); plots = [];
     findings();
-    if (!doc.structure || !doc.structure.nominal) return;
+    if (!doc.structure || !doc.structure.nominal) { verdict(); return; }
     const factor = document.getElementById("factor"), comp = document.getElementById("component");
     factor.replaceChildren(...Object.keys(doc.structure.nominal.factors).map((k) => el("option", { value: k }, k)));
     comp.replaceChildren(...Object.keys(doc.structure.nominal.residuals).map((k) => el("option", { value: k }, k)));
     comp.value = "residual_mm";
     factorPlot(); quiver("left"); quiver("right"); components(); trends();
+    const left = verdict(); separate(); driven();
+    if (left) unexplainedPlot(left);
     window.__kvresPlots = plots;
   }
 
