@@ -154,10 +154,11 @@ def options_of(prob: Problem, terms: Sequence[Term], cause: Cause) -> list[Optio
     base = n_params(terms, prob)
     out: list[Option] = []
     k = cause.size
-    for name in prob.drivers:
+    for name in prob.drivers:  # the factor is chosen among K: priced like an onset scan
         term = Term(cause, DRIVEN, driver=name)
         fit = prob.fit([*terms, term])
-        out.append(Option(term, fit, prob.criterion(fit.rss, base + 2 * k, 1), 2 * k, 1))
+        crit = prob.criterion(fit.rss, base + 2 * k, len(prob.drivers))
+        out.append(Option(term, fit, crit, 2 * k, 1))
     for form in prob.forms:
         extra = k * (2 if form in _SLOPED else 1)
         if form in _SCANNED:
@@ -296,6 +297,71 @@ def _confound(prob: Problem, option: Option) -> Confound:
     return Confound(term.cause, value, term.driver, driver.reference, rate)
 
 
+@dataclass(frozen=True, eq=False)
+class _Round:
+    """The best next term given some terms: its option, p-value, whether it passes the tests,
+    and its confounded group."""
+
+    best: Option
+    p_value: float
+    passes: bool
+    group: list[Confound]
+
+
+def _best_next(
+    prob: Problem,
+    terms: Sequence[Term],
+    candidates: Sequence[Cause],
+    *,
+    alpha: float,
+    confound_bic: float,
+    confound_fraction: float,
+) -> _Round | None:
+    """Every candidate not in ``terms`` fitted in every form; the best by criterion, judged
+    by the three tests of the module docs, with its confounded group."""
+    current = prob.fit(terms)
+    p0 = n_params(terms, prob)
+    crit0 = prob.criterion(current.rss, p0, 1)
+    used = {t.cause for t in terms}
+    per_cause = [options_of(prob, terms, c) for c in candidates if c not in used]
+    per_cause = [options for options in per_cause if options]
+    if not per_cause:
+        return None
+    n_tests = sum(o.tests for options in per_cause for o in options)
+    level = alpha / max(n_tests, 1)
+    best_per_cause = [choose_form(prob, options, alpha) for options in per_cause]
+    at = int(np.argmin([o.criterion for o in best_per_cause]))
+    best = best_per_cause[at]
+    p_value = f_test_p_value(
+        current.rss,
+        best.fit.rss,
+        best.extra,
+        prob.n_obs(),
+        p0 + best.extra,
+        systematic_rss=prob.systematic_rss,
+    )
+    better_test = prob.test_rss([*terms, best.term], best.fit) < prob.test_rss(terms, current)
+    passes = best.criterion < crit0 and p_value < level and better_test
+    rss0, removed = current.rss, current.rss - best.fit.rss
+
+    def alike(o: Option) -> bool:
+        # a richer alternative removes more by its freedom alone: only its criterion counts
+        near = o.criterion - best.criterion < confound_bic
+        return near or (o.extra <= best.extra and rss0 - o.fit.rss >= confound_fraction * removed)
+
+    # the same cause following another factor (temperature and local time, say)
+    same = [
+        o
+        for o in per_cause[at]
+        if best.term.driver is not None
+        and o.term.driver not in (None, best.term.driver)
+        and alike(o)
+    ]
+    others = [o for o in best_per_cause if o is not best and alike(o)]
+    group = [_confound(prob, o) for o in sorted(same, key=lambda o: o.criterion) + others]
+    return _Round(best, p_value, passes, group)
+
+
 def select(
     prob: Problem,
     candidates: Sequence[Cause],
@@ -304,59 +370,40 @@ def select(
     max_findings: int,
     confound_bic: float,
     confound_fraction: float,
+    swap_passes: int = 2,
 ) -> tuple[list[Term], list[list[Confound]], list[float]]:
-    """Forward selection (module docs) among ``candidates``, at most ``max_findings`` of them.
+    """Forward selection (module docs) among ``candidates``, at most ``max_findings`` of them,
+    then up to ``swap_passes`` passes that re-choose each term with the others in the model.
 
-    Returns the terms chosen in order, each one's confounded group (cause, value) and the
-    p-value of each (before the Bonferroni factor).
+    A cause chosen early may have stood in for two that came later (a rotation of the base
+    following joint 1's angle for a joint offset and a camera turn): with the others in the
+    model, each term is replaced by the best candidate when that one's criterion is lower.
+
+    Returns the terms chosen in order, each one's confounded group and the p-value of each
+    (before the Bonferroni factor).
     """
     terms: list[Term] = []
     confounded: list[list[Confound]] = []
     p_values: list[float] = []
-    n = prob.n_obs()
+    options = {"alpha": alpha, "confound_bic": confound_bic, "confound_fraction": confound_fraction}
     while len(terms) < max_findings:
-        current = prob.fit(terms)
-        p0 = n_params(terms, prob)
-        crit0 = prob.criterion(current.rss, p0, 1)
-        used = {t.cause for t in terms}
-        per_cause = [options_of(prob, terms, c) for c in candidates if c not in used]
-        per_cause = [options for options in per_cause if options]
-        if not per_cause:
+        step = _best_next(prob, terms, candidates, **options)
+        if step is None or not step.passes:
             break
-        n_tests = sum(o.tests for options in per_cause for o in options)
-        level = alpha / max(n_tests, 1)
-        best_per_cause = [choose_form(prob, options, alpha) for options in per_cause]
-        at = int(np.argmin([o.criterion for o in best_per_cause]))
-        best = best_per_cause[at]
-        p_value = f_test_p_value(
-            current.rss,
-            best.fit.rss,
-            best.extra,
-            n,
-            p0 + best.extra,
-            systematic_rss=prob.systematic_rss,
-        )
-        better_test = prob.test_rss([*terms, best.term], best.fit) < prob.test_rss(terms, current)
-        if not (best.criterion < crit0 and p_value < level and better_test):
+        terms.append(step.best.term)
+        confounded.append(step.group)
+        p_values.append(step.p_value)
+    for _ in range(swap_passes if len(terms) > 1 else 0):
+        changed = False
+        for i, term in enumerate(terms):
+            others = terms[:i] + terms[i + 1 :]
+            step = _best_next(prob, others, candidates, **options)
+            if step is None or step.best.term == term:
+                continue
+            kept = prob.criterion(prob.fit(terms).rss, n_params(terms, prob), 1)
+            if step.passes and step.best.criterion < kept - 1e-9:
+                terms[i], confounded[i], p_values[i] = step.best.term, step.group, step.p_value
+                changed = True
+        if not changed:
             break
-
-        def alike(o: Option, best: Option = best, rss0: float = current.rss) -> bool:
-            return (
-                o.criterion - best.criterion < confound_bic
-                or rss0 - o.fit.rss >= confound_fraction * (rss0 - best.fit.rss)
-            )
-
-        # the same cause following another factor (temperature and local time, say)
-        same = [
-            o
-            for o in per_cause[at]
-            if best.term.driver is not None
-            and o.term.driver not in (None, best.term.driver)
-            and alike(o)
-        ]
-        others = [o for o in best_per_cause if o is not best and alike(o)]
-        group = [_confound(prob, o) for o in sorted(same, key=lambda o: o.criterion) + others]
-        terms.append(best.term)
-        confounded.append(group)
-        p_values.append(p_value)
     return terms, confounded, p_values
