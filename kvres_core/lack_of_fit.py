@@ -12,7 +12,8 @@ one epipolar field per image resolution (the six-parameter relative motion of th
 a camera change the diagnosis found is taken out) are put in time order; with independent
 noise of sigma per image coordinate in both images, the difference of two successive
 departures (pixels of the left image) has variance about 4 sigma², and sigma is taken from
-their median absolute value (a camera that moves now and then spoils few differences).
+their mean square, clipped at ``clip`` robust sigmas (a camera that moves now and then spoils
+few differences).
 
 The test. With z = clip(r / sigma, -c, c) for the held-out residual numbers r of the extended
 model, the statistic is
@@ -54,7 +55,22 @@ BoolArray = npt.NDArray[np.bool_]
 
 _COMPONENTS = ("left_du_px", "left_dv_px", "right_du_px", "right_dv_px")
 _GAUSS_MAD = 0.6744897501960817  # median |N(0, 1)|
-_MAD_EFFICIENCY = 0.37  # of the median absolute deviation against the standard deviation
+_DIFFERENCE_EFFICIENCY = 2.0 / 3.0  # successive differences share their terms
+
+
+def _clipped_mean_square(clip: float) -> float:
+    """E[clip(Z, -c, c)²] for a unit normal Z."""
+    return float(stats.chi2.cdf(clip**2, 3) + clip**2 * 2.0 * stats.norm.sf(clip))
+
+
+def _difference_sigma(diff: FloatArray, clip: float) -> float:
+    """Noise per image coordinate from successive departure differences (each of variance
+    4 sigma²): their mean square, clipped at ``clip`` robust sigmas (a jump spoils one)."""
+    robust = float(np.median(np.abs(diff))) / _GAUSS_MAD
+    if robust <= 0.0:
+        return 0.0
+    z = np.clip(diff / robust, -clip, clip)
+    return robust * math.sqrt(float(np.mean(z**2)) / _clipped_mean_square(clip)) / 2.0
 
 
 def _departures(
@@ -144,13 +160,15 @@ def epipolar_noise(
     world: World,
     meas: Measurements,
     changes: Sequence[tuple[Cause, npt.ArrayLike]] = (),
+    *,
+    clip: float = 4.0,
 ) -> EpipolarNoise:
     """The detector's noise per image coordinate (px), from the epipolar departures.
 
     Per image resolution: the departures from one robust field (scipy ``least_squares``,
-    ``soft_l1``) in time order; sigma from the median absolute difference of successive
-    departures (a camera that moves now and then changes few of the differences), over
-    sqrt(2) twice (the difference of two departures, each of two images' noise).
+    ``soft_l1``) in time order; sigma from the clipped mean square of successive differences
+    (a camera that moves now and then spoils few of them), over 4 (the difference of two
+    departures, each of two images' noise).
     """
     gap, design, scale = _departures(world, meas, changes)
     half = np.asarray(meas.half, dtype=bool)
@@ -167,8 +185,8 @@ def epipolar_noise(
         a, b = design[rows] * scale[rows, None], gap[rows] * scale[rows]
         resid = (b - a @ _robust_field(a, b)) * math.sqrt(rows.size / (rows.size - 6))
         dep[rows] = resid
-        sigma[rows] = float(np.median(np.abs(np.diff(resid)))) / _GAUSS_MAD / 2.0
-        dof += int(_MAD_EFFICIENCY * (rows.size - 7))
+        sigma[rows] = _difference_sigma(np.diff(resid), clip)
+        dof += int(_DIFFERENCE_EFFICIENCY * (rows.size - 7))
         p_values.append(runs_test(resid))
     finite = [p for p in p_values if math.isfinite(p)]
     p_value = min(1.0, len(finite) * min(finite)) if finite else math.nan
@@ -244,7 +262,7 @@ def lack_of_fit(
     """
     mask = np.asarray(train, dtype=bool)
     residual = meas.observed() - predict_changed(world, meas, changes)
-    noise = epipolar_noise(world, meas, changes)
+    noise = epipolar_noise(world, meas, changes, clip=clip)
     sigma = noise.sigma_px
     test = ~mask & np.isfinite(sigma) & (sigma > 0)
     r = residual[test] / sigma[test][:, None]
@@ -262,8 +280,7 @@ def lack_of_fit(
     n_fit = max(int(np.sum(np.isfinite(residual[mask]))), 1)
     sys2 = float(np.mean((systematic_px / sigma[test]) ** 2))
     # E[clip(Z)²] for a unit normal Z: the clipped numbers' mean square under the null
-    clipped_var = float(stats.chi2.cdf(clip**2, 3) + clip**2 * 2.0 * stats.norm.sf(clip))
-    expected = clipped_var * (1.0 + n_params / n_fit) + sys2
+    expected = _clipped_mean_square(clip) * (1.0 + n_params / n_fit) + sys2
     f_stat = float(np.mean(z**2)) / expected
     p_fit = float(stats.f.sf(f_stat, z.size, noise.dof))
     # the residual beyond the noise, or the cameras' relative calibration moving in time
