@@ -47,11 +47,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+from scipy.cluster.vq import kmeans2
 
 from kvres_core.arm import ArmModel
 from kvres_core.camera import CameraModel
@@ -99,6 +101,7 @@ __all__ = [
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
+IntArray = npt.NDArray[np.int64]
 
 
 # --- the final fit ------------------------------------------------------------------------------
@@ -140,7 +143,8 @@ def _refine(
     The prediction is the linear one plus its non-linear remainder
     delta(v) = f(world changed by v) - f(nominal) - J v, which is second order in the values v;
     when drifts give more than ``max_groups`` distinct values, delta is evaluated at the mean
-    values of ``max_groups`` sol bins (an error of order v · dv). Returns the coefficients and
+    values of ``max_groups`` sol bins, or with driven terms of 2 ``max_groups`` groups of alike
+    values (an error of order v · dv). Returns the coefficients and
     the noise variance and the residual (N_train, D) of the training rows at them.
     """
     coef = fit.coef.copy()
@@ -150,16 +154,19 @@ def _refine(
     x_all = prob.design(terms, np.ones(meas.n, dtype=bool))
     pred0 = meas.observed() - prob.residual
     order = np.argsort(meas.sol, kind="stable")
-    bins = np.empty(meas.n, dtype=np.int64)
-    bins[order] = np.arange(meas.n) * max_groups // max(meas.n, 1)
+    by_sol = np.empty(meas.n, dtype=np.int64)
+    by_sol[order] = np.arange(meas.n) * max_groups // max(meas.n, 1)
+    driven = any(t.form == DRIVEN for t in terms)
     dof = prob.n_obs() - fit.rank
     sigma2 = fit.sigma2
     for iteration in range(iterations + 1):
         changes = _changes(prob, terms, coef)
         stacked = np.concatenate([v for _, v in changes], axis=1)
         if np.unique(stacked, axis=0).shape[0] > max_groups:
-            means = np.stack([stacked[bins == b].mean(axis=0) for b in range(max_groups)])
-            stacked = means[bins]
+            bins = _value_groups(changes, 2 * max_groups) if driven else by_sol
+            groups = np.unique(bins)
+            means = np.stack([stacked[bins == b].mean(axis=0) for b in groups])
+            stacked = means[np.searchsorted(groups, bins)]
         quantised, at = [], 0
         linear_q = np.zeros_like(pred0)
         for cause, _ in changes:
@@ -175,6 +182,16 @@ def _refine(
             break
         coef = coef + fit_linear(x_all[prob.train], r[prob.train]).coef
     return coef, sigma2, r[prob.train]
+
+
+def _value_groups(changes: Sequence[tuple[Cause, FloatArray]], groups: int) -> IntArray:
+    """Rows grouped by alike values of the changes (k-means in units of each cause's step):
+    the values of driven causes follow a factor, not the sol."""
+    scaled = np.concatenate([v / c.kind.step for c, v in changes], axis=1)
+    with warnings.catch_warnings():  # an empty cluster is harmless: groups are the labels used
+        warnings.simplefilter("ignore", UserWarning)
+        _, labels = kmeans2(scaled, min(groups, scaled.shape[0]), seed=0, minit="++")
+    return np.asarray(labels, dtype=np.int64)
 
 
 def _strength_order(prob: Problem, terms: Sequence[Term]) -> list[int]:
