@@ -277,13 +277,13 @@ def trial(
 def _checks(row: dict[str, Any]) -> str:
     """The failed checks of a trial and its errors, for ``--verbose``."""
     failed = [k for k in ("named", "estimate", "onset", "gain") if k in row and not row[k]]
-    failed += [] if row.get("unexplained", True) else ["unexplained"]
     errors = ", ".join(
         f"{k}={row[k]:.3g}"
         for k in ("z", "rel", "onset_err")
         if math.isfinite(row.get(k, math.nan))
     )
-    return f"[failed: {' '.join(failed) or 'none'}; {errors}]"
+    flagged = f"unexplained={row.get('unexplained')} (p={row.get('unexplained_p', math.nan):.3g})"
+    return f"[failed: {' '.join(failed) or 'none'}; {errors}; {flagged}]"
 
 
 def _median(values: list[float]) -> float:

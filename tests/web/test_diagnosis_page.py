@@ -13,7 +13,9 @@ from tests.web.conftest import LiveServer, _wait_job, log_in
 
 
 def _measured(server: LiveServer, root: Path, effects: list[str], climate: str) -> int:
-    path = write_measured_dataset(root, effects, seed=7, climate=climate, noise_px=0.05)
+    path = write_measured_dataset(
+        root, effects, seed=7, n_poses=100, climate=climate, noise_px=0.05
+    )
     job = server.admin.post(f"{server.url}/api/v1/datasets/ingest", json={"path": str(path)})
     ingested = _wait_job(server.admin, server.url, job.json()["id"])
     assert ingested["status"] == "succeeded", ingested
@@ -30,8 +32,15 @@ def _diagnose_on_page(page: Any, server: LiveServer, dataset_id: int) -> None:
     log_in(page, server, "admin", next_path="/diagnosis")
     page.select_option("#diagnose-form select[name=dataset_id]", str(dataset_id))
     page.click("#diagnose-form button[type=submit]")
-    page.wait_for_selector("#diagnosis:not([hidden])", timeout=180_000)
-    assert page.locator("#page-error").is_hidden()
+    page.wait_for_function(
+        "() => /succeeded|failed|cancelled/.test(document.getElementById('diagnose-status')"
+        ".textContent)",
+        timeout=600_000,
+    )
+    status = page.inner_text("#diagnose-status")
+    assert "succeeded" in status, (status, page.inner_text("body")[-2000:])
+    page.wait_for_selector("#diagnosis:not([hidden])", timeout=60_000)
+    assert page.locator("#page-error").is_hidden(), page.inner_text("#page-error")
 
 
 def test_a_camera_turning_with_temperature_is_shown_against_temperature(
