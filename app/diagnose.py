@@ -77,6 +77,16 @@ def format_finding(rank: int, finding: Finding) -> str:
     if drift is not None:
         timing += f"; drift {key} per sol = {_value(drift)} ± {_value(d['drift_stderr'], 2)}"
     lines.append(f"   {timing}")
+    driver = d["driver"]
+    if driver is not None:
+        rate, rate_se = driver["per_unit"][key], driver["per_unit_stderr"][key]
+        text = (
+            f"   follows {driver['factor']}: {key} per unit = {_value(rate)} ± {_value(rate_se, 2)}"
+            f" from {_value(driver['reference'])}"
+        )
+        if finding.encoder_scale:
+            text += " (an encoder scale error)"
+        lines.append(text)
     after, gain = d["test_mean_mm_after"], d["gain"]
     lines.append(
         f"   held-out mean residual after: {_value(after)} mm, gain {_value(gain, 2)}"
@@ -114,6 +124,18 @@ def format_diagnosis(result: DatasetDiagnosis) -> str:
         lines.append("no finding: nothing beyond noise")
     for i, finding in enumerate(d.findings, start=1):
         lines.append(format_finding(i, finding))
+    for f in d.not_confirmed:
+        lines.append(
+            f"not confirmed (no better on held-out data): {f.cause.label}, gain {_value(f.gain, 2)}"
+        )
+    u = d.unexplained
+    if u is not None:
+        verdict = "still unexplained" if u.significant else "nothing left unexplained"
+        lines.append(
+            f"{verdict}: held-out RMS {_value(u.test_rms_px)} px against noise "
+            f"{_value(u.noise_rms_px)} px (p = {_value(u.p_value, 2)})"
+            + (f", follows {u.strongest_factor}" if u.strongest_factor else "")
+        )
     return "\n".join(lines)
 
 
