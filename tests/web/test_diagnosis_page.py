@@ -12,7 +12,7 @@ from tests.diagnose_scenes import write_measured_dataset
 from tests.web.conftest import LiveServer, _wait_job, log_in
 
 
-def _measured(server: LiveServer, root: Path, effects: list[str], climate: str) -> int:
+def _measured(server: LiveServer, root: Path, effects: list[str], climate: str) -> tuple[int, int]:
     path = write_measured_dataset(
         root, effects, seed=7, n_poses=100, climate=climate, noise_px=0.05
     )
@@ -25,17 +25,18 @@ def _measured(server: LiveServer, root: Path, effects: list[str], climate: str) 
         f"{server.url}/api/v1/datasets/{dataset_id}/detect", json={"model_set_id": model_set_id}
     )
     assert _wait_job(server.admin, server.url, job.json()["id"], 120)["status"] == "succeeded"
-    return dataset_id
+    return dataset_id, int(model_set_id)
 
 
-def _diagnose_on_page(page: Any, server: LiveServer, dataset_id: int) -> None:
+def _diagnose_on_page(page: Any, server: LiveServer, ids: tuple[int, int]) -> None:
     log_in(page, server, "admin", next_path="/diagnosis")
-    page.select_option("#diagnose-form select[name=dataset_id]", str(dataset_id))
+    page.select_option("#diagnose-form select[name=dataset_id]", str(ids[0]))
+    page.select_option("#diagnose-form select[name=model_set_id]", str(ids[1]))
     page.click("#diagnose-form button[type=submit]")
     page.wait_for_function(
         "() => /succeeded|failed|cancelled/.test(document.getElementById('diagnose-status')"
         ".textContent)",
-        timeout=600_000,
+        timeout=300_000,
     )
     status = page.inner_text("#diagnose-status")
     assert "succeeded" in status, (status, page.inner_text("body")[-2000:])
@@ -47,8 +48,8 @@ def test_a_camera_turning_with_temperature_is_shown_against_temperature(
     page: Any, live_server: LiveServer, tmp_path: Path
 ) -> None:
     effect = "camera_rotation:camera=right,driver=temperature_c,per_unit=[0,2.6e-4,0]"
-    dataset_id = _measured(live_server, tmp_path / "driven", [effect], "mission")
-    _diagnose_on_page(page, live_server, dataset_id)
+    ids = _measured(live_server, tmp_path / "driven", [effect], "mission")
+    _diagnose_on_page(page, live_server, ids)
     first = page.locator("#findings tbody tr").first
     assert "camera_rotation(camera=right)" in first.inner_text()
     assert "per unit of temperature_c" in first.locator("td.follows").inner_text()
@@ -65,8 +66,8 @@ def test_an_effect_outside_every_form_is_said_to_be_unexplained(
     page: Any, live_server: LiveServer, tmp_path: Path
 ) -> None:
     effect = "joint_offset:joint=3,offset_rad=0.004,period_sol=200,wave=sine"
-    dataset_id = _measured(live_server, tmp_path / "periodic", [effect], "mission")
-    _diagnose_on_page(page, live_server, dataset_id)
+    ids = _measured(live_server, tmp_path / "periodic", [effect], "mission")
+    _diagnose_on_page(page, live_server, ids)
     verdict = page.inner_text("#unexplained-verdict")
     assert verdict.startswith("Something is still unexplained"), verdict
     assert page.locator("#unexplained-verdict.unexplained-yes").count() == 1
@@ -78,7 +79,7 @@ def test_unsure_factors_come_with_the_data_that_would_separate_them(
     page: Any, live_server: LiveServer, tmp_path: Path, climate: str
 ) -> None:
     effect = "camera_rotation:camera=right,driver=temperature_c,per_unit=[0,2.6e-4,0]"
-    dataset_id = _measured(live_server, tmp_path / "diurnal", [effect], climate)
-    _diagnose_on_page(page, live_server, dataset_id)
+    ids = _measured(live_server, tmp_path / "diurnal", [effect], climate)
+    _diagnose_on_page(page, live_server, ids)
     text = page.inner_text("#separate")
     assert "would tell temperature from time of day" in text, text
