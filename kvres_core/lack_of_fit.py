@@ -272,8 +272,8 @@ def lack_of_fit(
     noise_rms = math.sqrt(2.0) * float(np.median(sigma[measured])) if np.any(measured) else math.nan
     factor, rho = strongest_factor(world, meas, changes, alpha=alpha)
     how = (
-        "epipolar departures (one robust field per resolution, extended cameras): "
-        "median successive difference in time; runs test for cameras moving"
+        "epipolar departures (one robust field per resolution, extended cameras): clipped "
+        "mean square of successive differences in time; runs test for cameras moving"
     )
     if z.size < 4 or noise.dof < 8:
         return Unexplained(False, math.nan, test_rms, noise_rms, factor, rho, how)
