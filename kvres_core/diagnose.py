@@ -426,6 +426,7 @@ def diagnose(
     confound_fraction: float = 0.98,
     min_poses: int | None = None,
     min_train_poses: int = 8,
+    min_driven_poses: int = 30,
     spec_mm: float = 10.0,
     refine_iterations: int = 3,
     systematic_px: float = 0.01,
@@ -468,6 +469,9 @@ def diagnose(
         dozen poses after it, 8 of them training ones) can still be placed.
     min_train_poses : int
         Fewer training poses (or fewer than 2 held out) give ``ok=False``.
+    min_driven_poses : int
+        With fewer training poses, no driven form is tried unless ``drivers`` names factors
+        (a rate per factor overfits a handful of poses).
     spec_mm : float
         Positioning specification for the held-out share over spec.
     refine_iterations : int
@@ -563,7 +567,7 @@ def diagnose(
         min_poses,
         tuple(forms) if span > 0 else ("constant",),
         float(np.sum(np.isfinite(residual[train_mask]))) * systematic_px**2 if d == 4 else 0.0,
-        _drivers(meas, train_mask, drivers),
+        _drivers(meas, train_mask, drivers) if drivers or n_train >= min_driven_poses else {},
     )
     terms, confounded, p_values = select(
         prob,

@@ -377,7 +377,8 @@ def select(
 
     A cause chosen early may have stood in for two that came later (a rotation of the base
     following joint 1's angle for a joint offset and a camera turn): with the others in the
-    model, each term is replaced by the best candidate when that one's criterion is lower.
+    model, each term is replaced by the best candidate when that one's criterion is lower
+    and it fits the training data more closely (not a simpler stand-in for the term).
 
     Returns the terms chosen in order, each one's confounded group and the p-value of each
     (before the Bonferroni factor).
@@ -400,8 +401,11 @@ def select(
             step = _best_next(prob, others, candidates, **options)
             if step is None or step.best.term == term:
                 continue
-            kept = prob.criterion(prob.fit(terms).rss, n_params(terms, prob), 1)
-            if step.passes and step.best.criterion < kept - 1e-9:
+            fit = prob.fit(terms)
+            kept = prob.criterion(fit.rss, n_params(terms, prob), 1)
+            # a better criterion and a closer fit: not a simpler stand-in for the term
+            better = step.best.criterion < kept - 1e-9 and step.best.fit.rss < fit.rss
+            if step.passes and better:
                 terms[i], confounded[i], p_values[i] = step.best.term, step.group, step.p_value
                 changed = True
         if not changed:
