@@ -137,7 +137,13 @@ def finding_lines(
     lines.append(f"    {_timing(finding, key)}")
     driver = finding.get("driver")
     if isinstance(driver, Mapping) and driver.get("factor"):
-        lines.append(f"    {_driver(driver, key)}")
+        params = finding.get("params") or {}
+        own_angle = finding["cause"] == "joint_offset" and driver["factor"] == (
+            f"joint{params.get('joint')}"
+        )
+        lines.append(
+            f"    {_driver(driver, key)}" + (" (an encoder scale error)" if own_angle else "")
+        )
     after, gain = finding.get("test_mean_mm_after"), finding.get("gain")
     if gain is not None or after is not None:
         before = f"{_num(baseline_mm)} -> " if _finite(baseline_mm) else ""
@@ -194,6 +200,12 @@ def diagnosis_lines(diagnosis: Mapping[str, Any]) -> list[str]:
         lines.append("    no effect found beyond noise")
     for rank, finding in enumerate(findings, start=1):
         lines.extend(finding_lines(rank, finding, baseline_mm=baseline_mm))
+    for dropped in diagnosis.get("not_confirmed") or []:
+        lines.append(
+            "    not confirmed (no better on held-out data): "
+            f"{cause_label(dropped['cause'], dropped.get('params') or {})}, "
+            f"gain {_num(dropped.get('gain'))}"
+        )
     lines.extend(unexplained_lines(diagnosis.get("unexplained")))
     return lines
 

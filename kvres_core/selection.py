@@ -42,8 +42,8 @@ offset and a pan of one camera look alike, and both may have happened).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -52,7 +52,7 @@ from scipy import stats
 
 from kvres_core.causes import Cause
 from kvres_core.changepoint import LinearFit, fit_linear, scan_onsets
-from kvres_core.findings import _DRIFTING, _SCANNED, Term
+from kvres_core.findings import _SCANNED, _SLOPED, DRIVEN, Confound, Driver, Term
 
 __all__ = [
     "Option",
@@ -102,11 +102,19 @@ class Problem:
     min_poses: int
     forms: tuple[str, ...]
     systematic_rss: float = 0.0  # n · systematic_px²: what a systematic error could fake
+    drivers: Mapping[str, Driver] = field(default_factory=dict)  # pose factors for driven forms
+
+    def drive(self, term: Term, rows: BoolArray) -> FloatArray | None:
+        """The standardised factor (rows,) of a driven term, else None."""
+        return None if term.driver is None else self.drivers[term.driver].z(rows)
 
     def design(self, terms: Sequence[Term], rows: BoolArray) -> FloatArray:
         n_rows = int(np.sum(rows))
         d = self.residual.shape[1]
-        cols = [t.columns(self.jac[t.cause][rows], self.sol[rows], self.scale) for t in terms]
+        cols = [
+            t.columns(self.jac[t.cause][rows], self.sol[rows], self.scale, self.drive(t, rows))
+            for t in terms
+        ]
         return np.concatenate(cols, axis=2) if cols else np.zeros((n_rows, d, 0))
 
     def n_obs(self) -> int:
@@ -128,9 +136,10 @@ class Problem:
 
 
 def n_params(terms: Sequence[Term], prob: Problem) -> int:
-    """Number of parameters of ``terms``: k per value, k more for a drift, 1 per onset."""
+    """Number of parameters of ``terms``: k per value, k more for a drift or a driver, 1 per
+    onset."""
     return sum(
-        t.cause.size * (2 if t.form in _DRIFTING else 1) + (1 if t.form in _SCANNED else 0)
+        t.cause.size * (2 if t.form in _SLOPED else 1) + (1 if t.form in _SCANNED else 0)
         for t in terms
     )
 
@@ -145,8 +154,13 @@ def options_of(prob: Problem, terms: Sequence[Term], cause: Cause) -> list[Optio
     base = n_params(terms, prob)
     out: list[Option] = []
     k = cause.size
+    for name in prob.drivers:  # the factor is chosen among K: priced like an onset scan
+        term = Term(cause, DRIVEN, driver=name)
+        fit = prob.fit([*terms, term])
+        crit = prob.criterion(fit.rss, base + 2 * k, len(prob.drivers))
+        out.append(Option(term, fit, crit, 2 * k, 1))
     for form in prob.forms:
-        extra = k * (2 if form in _DRIFTING else 1)
+        extra = k * (2 if form in _SLOPED else 1)
         if form in _SCANNED:
             try:
                 scan = scan_onsets(
@@ -188,7 +202,7 @@ def f_test_p_value(
 
 
 #: the simpler form each richer one must beat significantly (the richer one nests it)
-_SIMPLER = {"drift": "constant", "step_drift": "step"}
+_SIMPLER = {"drift": "constant", "step_drift": "step", DRIVEN: "constant"}
 
 
 def choose_form(prob: Problem, options: Sequence[Option], level: float) -> Option:
@@ -199,13 +213,16 @@ def choose_form(prob: Problem, options: Sequence[Option], level: float) -> Optio
     the decrease compared is at most the nested one at the richer form's onset (the test is
     conservative).
     """
-    by_form = {o.term.form: o for o in options}
+    by_form = {o.term.form: o for o in options if o.term.form != DRIVEN}
     n = prob.n_obs()
+    n_driven = max(1, sum(o.term.form == DRIVEN for o in options))
 
     def admissible(o: Option) -> bool:
         simpler = by_form.get(_SIMPLER.get(o.term.form, ""))
         if simpler is None:
             return True
+        # one question per time form; the driven forms are as many questions as factors
+        at = level / n_driven if o.term.form == DRIVEN else level
         p_value = f_test_p_value(
             simpler.fit.rss,
             o.fit.rss,
@@ -214,7 +231,7 @@ def choose_form(prob: Problem, options: Sequence[Option], level: float) -> Optio
             o.fit.rank,
             systematic_rss=prob.systematic_rss,
         )
-        return p_value < level
+        return p_value < at
 
     # the simplest form present has no simpler one, so something is always admissible
     return min((o for o in options if admissible(o)), key=lambda o: o.criterion)
@@ -267,11 +284,82 @@ def rescan(prob: Problem, terms: list[Term]) -> tuple[list[Term], dict[int, Any]
     return out, scans
 
 
-def _coef_value(option: Option) -> FloatArray:
-    """The value (step size) of the option's own columns, in the cause's unit."""
-    k = option.term.cause.size
+def _confound(prob: Problem, option: Option) -> Confound:
+    """The option as a confounded alternative: its value (and per-unit rate when driven)."""
+    term = option.term
+    k, step = term.cause.size, term.cause.kind.step
     start = option.fit.coef.size - option.extra
-    return np.asarray(option.fit.coef[start : start + k] * option.term.cause.kind.step)
+    value = np.asarray(option.fit.coef[start : start + k] * step)
+    if term.driver is None:
+        return Confound(term.cause, value)
+    driver = prob.drivers[term.driver]
+    rate = np.asarray(option.fit.coef[start + k : start + 2 * k] * step / driver.scale)
+    return Confound(term.cause, value, term.driver, driver.reference, rate)
+
+
+@dataclass(frozen=True, eq=False)
+class _Round:
+    """The best next term given some terms: its option, p-value, whether it passes the tests,
+    and its confounded group."""
+
+    best: Option
+    p_value: float
+    passes: bool
+    group: list[Confound]
+
+
+def _best_next(
+    prob: Problem,
+    terms: Sequence[Term],
+    candidates: Sequence[Cause],
+    *,
+    alpha: float,
+    confound_bic: float,
+    confound_fraction: float,
+) -> _Round | None:
+    """Every candidate not in ``terms`` fitted in every form; the best by criterion, judged
+    by the three tests of the module docs, with its confounded group."""
+    current = prob.fit(terms)
+    p0 = n_params(terms, prob)
+    crit0 = prob.criterion(current.rss, p0, 1)
+    used = {t.cause for t in terms}
+    per_cause = [options_of(prob, terms, c) for c in candidates if c not in used]
+    per_cause = [options for options in per_cause if options]
+    if not per_cause:
+        return None
+    n_tests = sum(o.tests for options in per_cause for o in options)
+    level = alpha / max(n_tests, 1)
+    best_per_cause = [choose_form(prob, options, alpha) for options in per_cause]
+    at = int(np.argmin([o.criterion for o in best_per_cause]))
+    best = best_per_cause[at]
+    p_value = f_test_p_value(
+        current.rss,
+        best.fit.rss,
+        best.extra,
+        prob.n_obs(),
+        p0 + best.extra,
+        systematic_rss=prob.systematic_rss,
+    )
+    better_test = prob.test_rss([*terms, best.term], best.fit) < prob.test_rss(terms, current)
+    passes = best.criterion < crit0 and p_value < level and better_test
+    rss0, removed = current.rss, current.rss - best.fit.rss
+
+    def alike(o: Option) -> bool:
+        # a richer alternative removes more by its freedom alone: only its criterion counts
+        near = o.criterion - best.criterion < confound_bic
+        return near or (o.extra <= best.extra and rss0 - o.fit.rss >= confound_fraction * removed)
+
+    # the same cause following another factor (temperature and local time, say)
+    same = [
+        o
+        for o in per_cause[at]
+        if best.term.driver is not None
+        and o.term.driver not in (None, best.term.driver)
+        and alike(o)
+    ]
+    others = [o for o in best_per_cause if o is not best and alike(o)]
+    group = [_confound(prob, o) for o in sorted(same, key=lambda o: o.criterion) + others]
+    return _Round(best, p_value, passes, group)
 
 
 def select(
@@ -282,51 +370,44 @@ def select(
     max_findings: int,
     confound_bic: float,
     confound_fraction: float,
-) -> tuple[list[Term], list[list[tuple[Cause, FloatArray]]], list[float]]:
-    """Forward selection (module docs) among ``candidates``, at most ``max_findings`` of them.
+    swap_passes: int = 2,
+) -> tuple[list[Term], list[list[Confound]], list[float]]:
+    """Forward selection (module docs) among ``candidates``, at most ``max_findings`` of them,
+    then up to ``swap_passes`` passes that re-choose each term with the others in the model.
 
-    Returns the terms chosen in order, each one's confounded group (cause, value) and the
-    p-value of each (before the Bonferroni factor).
+    A cause chosen early may have stood in for two that came later (a rotation of the base
+    following joint 1's angle for a joint offset and a camera turn): with the others in the
+    model, each term is replaced by the best candidate when that one's criterion is lower
+    and it fits the training data more closely (not a simpler stand-in for the term).
+
+    Returns the terms chosen in order, each one's confounded group and the p-value of each
+    (before the Bonferroni factor).
     """
     terms: list[Term] = []
-    confounded: list[list[tuple[Cause, FloatArray]]] = []
+    confounded: list[list[Confound]] = []
     p_values: list[float] = []
-    n = prob.n_obs()
+    options = {"alpha": alpha, "confound_bic": confound_bic, "confound_fraction": confound_fraction}
     while len(terms) < max_findings:
-        current = prob.fit(terms)
-        p0 = n_params(terms, prob)
-        crit0 = prob.criterion(current.rss, p0, 1)
-        used = {t.cause for t in terms}
-        per_cause = [options_of(prob, terms, c) for c in candidates if c not in used]
-        per_cause = [options for options in per_cause if options]
-        if not per_cause:
+        step = _best_next(prob, terms, candidates, **options)
+        if step is None or not step.passes:
             break
-        n_tests = sum(o.tests for options in per_cause for o in options)
-        level = alpha / max(n_tests, 1)
-        best_per_cause = [choose_form(prob, options, alpha) for options in per_cause]
-        best = min(best_per_cause, key=lambda o: o.criterion)
-        p_value = f_test_p_value(
-            current.rss,
-            best.fit.rss,
-            best.extra,
-            n,
-            p0 + best.extra,
-            systematic_rss=prob.systematic_rss,
-        )
-        better_test = prob.test_rss([*terms, best.term], best.fit) < prob.test_rss(terms, current)
-        if not (best.criterion < crit0 and p_value < level and better_test):
+        terms.append(step.best.term)
+        confounded.append(step.group)
+        p_values.append(step.p_value)
+    for _ in range(swap_passes if len(terms) > 1 else 0):
+        changed = False
+        for i, term in enumerate(terms):
+            others = terms[:i] + terms[i + 1 :]
+            step = _best_next(prob, others, candidates, **options)
+            if step is None or step.best.term == term:
+                continue
+            fit = prob.fit(terms)
+            kept = prob.criterion(fit.rss, n_params(terms, prob), 1)
+            # a better criterion and a closer fit: not a simpler stand-in for the term
+            better = step.best.criterion < kept - 1e-9 and step.best.fit.rss < fit.rss
+            if step.passes and better:
+                terms[i], confounded[i], p_values[i] = step.best.term, step.group, step.p_value
+                changed = True
+        if not changed:
             break
-        removed = current.rss - best.fit.rss
-        group = [
-            (o.term.cause, _coef_value(o))
-            for o in best_per_cause
-            if o is not best
-            and (
-                o.criterion - best.criterion < confound_bic
-                or current.rss - o.fit.rss >= confound_fraction * removed
-            )
-        ]
-        terms.append(best.term)
-        confounded.append(group)
-        p_values.append(p_value)
     return terms, confounded, p_values

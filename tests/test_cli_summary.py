@@ -230,6 +230,32 @@ def test_encoder_scale_driver_drift_and_lengths_read_in_their_units() -> None:
     assert lines[0] == " 1. link_length of joint 2 (a term): length change +2.100 ± 0.200 mm"
     assert lines[1] == "    from sol 120, drifting +0.001 ± 0.000 mm per sol"
     assert lines[2] == "    follows joint2: +1.000 mm per rad about joint2 = 0 rad"
+    encoder = {
+        "cause": "joint_offset",
+        "params": {"joint": 2},
+        "estimate": {"offset_rad": 0.0},
+        "driver": {"factor": "joint2", "reference": 0.0, "per_unit": {"offset_rad": 0.004}},
+    }
+    assert finding_lines(1, encoder)[2].endswith(
+        "per rad about joint2 = 0 rad (an encoder scale error)"
+    )
+
+
+def test_not_confirmed_findings_are_named_with_their_gain() -> None:
+    diagnosis = {
+        "model_set": "atlo",
+        "baseline": {"test_mean_mm": 2.0, "train_rms_px": 0.3, "test_rms_px": 0.3},
+        "findings": [],
+        "not_confirmed": [
+            {"cause": "link_length", "params": {"joint": 2, "term": "a"}, "gain": -1.24}
+        ],
+    }
+    lines = diagnosis_lines(diagnosis)
+    assert "    no effect found beyond noise" in lines
+    assert (
+        "    not confirmed (no better on held-out data): link_length of joint 2 (a term), "
+        "gain -1.24" in lines
+    )
 
 
 def test_unexplained_verdicts_say_whether_something_is_left() -> None:
