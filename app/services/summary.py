@@ -1,9 +1,15 @@
 """The dashboard's figures: the catalogue, headline residuals per model set, what needs review.
 
 For each dataset and each of its model sets: the detections, those found, the residual
-summary (count, mean, median, share over the spec) and the review counts: over the spec,
-rejected near the acceptance boundary, not reviewed by anyone, and not reviewed by the user
-(each a link to the queue with that filter).
+summary (count, mean, median, std, p95, share over the spec) and the review counts: over the
+spec, rejected near the acceptance boundary, not reviewed by anyone, and not reviewed by the
+user (each a link to the queue with that filter).
+
+Every figure is an aggregate query per pair: counts and means in SQL, the median and p95
+by ``percentile_cont`` on PostgreSQL and by the ordered row at the percentile's rank on other
+databases (linear interpolation, as :func:`kvres_core.residuals.summarize`). The review
+counts apply the queue's rule (:mod:`app.services.detections`) to one streamed query of the
+candidates; only the boundary test of a rejected detection reads its ``metrics`` in Python.
 """
 
 from __future__ import annotations
@@ -11,62 +17,207 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from sqlalchemy import func, select
-from sqlalchemy.orm import Session
+from sqlalchemy import Select, and_, case, func, or_, select
+from sqlalchemy.orm import Session, aliased
 
-from app.models import CameraModelSet, Dataset, DatasetModelSet, Detection, Pose, Rig, User
-from app.services.detections import (
-    BOUNDARY_FRACTION,
-    QueueFilter,
-    acceptance_margin,
-    list_detections,
-    shipped_rule,
+from app.models import (
+    CameraModelSet,
+    Dataset,
+    DatasetModelSet,
+    Detection,
+    Pose,
+    Residual,
+    Review,
+    Rig,
+    User,
 )
-from kvres_core.residuals import summarize
+from app.services.consensus import Policy, policy_of
+from app.services.detections import BOUNDARY_FRACTION, acceptance_margin, shipped_rule
 
-__all__ = ["dashboard_summary"]
+__all__ = ["dashboard_summary", "residual_summary", "review_counts"]
+
+_STREAM_ROWS = 2000
 
 
 def _number(value: Any) -> Any:
     return None if isinstance(value, float) and not math.isfinite(value) else value
 
 
+def _pair_residuals(dataset_id: int, model_set_id: int) -> Select[Any]:
+    return (
+        select(Residual.residual_mm)
+        .join(Detection, Detection.id == Residual.detection_id)
+        .join(Pose, Pose.id == Detection.pose_id)
+        .where(Pose.dataset_id == dataset_id, Detection.model_set_id == model_set_id)
+    )
+
+
+def _lerp(low: float, high: float, t: float) -> float:
+    """numpy's linear interpolation between neighbours (exact at both ends)."""
+    return high - (high - low) * (1.0 - t) if t >= 0.5 else low + (high - low) * t
+
+
+def _ranked_value(session: Session, values: Select[Any], n: int, q: float) -> float:
+    """The ``q`` quantile of ``n`` values by the ordered rows at its rank (numpy's 'linear')."""
+    rank = q * (n - 1)
+    low = math.floor(rank)
+    column = values.selected_columns[0]
+    pair = list(session.scalars(values.order_by(column).offset(low).limit(2)))
+    if len(pair) == 1 or rank == low:
+        return float(pair[0])
+    if q == 0.5:  # numpy's median: the mean of the two middle values
+        return (float(pair[0]) + float(pair[1])) / 2.0
+    return _lerp(float(pair[0]), float(pair[1]), rank - low)
+
+
+def _quantiles(session: Session, values: Select[Any], n: int) -> tuple[float, float]:
+    """(median, p95) of the values."""
+    if session.get_bind().dialect.name == "postgresql":
+        sub = values.subquery()
+        x = sub.c[0]
+        row = session.execute(
+            select(
+                func.percentile_cont(0.5).within_group(x),
+                func.percentile_cont(0.95).within_group(x),
+            )
+        ).one()
+        return float(row[0]), float(row[1])
+    return _ranked_value(session, values, n, 0.5), _ranked_value(session, values, n, 0.95)
+
+
+def residual_summary(
+    *, session: Session, dataset_id: int, model_set_id: int, spec_mm: float
+) -> dict[str, Any]:
+    """:func:`kvres_core.residuals.summarize` of a pair's residuals, computed in SQL."""
+    values = _pair_residuals(dataset_id, model_set_id)
+    sub = values.subquery()
+    x = sub.c[0]
+    n, mean, over = session.execute(
+        select(func.count(x), func.avg(x), func.avg(case((x > spec_mm, 1.0), else_=0.0)))
+    ).one()
+    if not n:
+        return {
+            "count": 0,
+            "mean_mm": None,
+            "median_mm": None,
+            "std_mm": None,
+            "p95_mm": None,
+            "frac_over_spec": None,
+        }
+    mean = float(mean)
+    variance = session.scalar(select(func.avg((x - mean) * (x - mean)))) or 0.0
+    median, p95 = _quantiles(session, values, int(n))
+    return {
+        "count": int(n),
+        "mean_mm": mean,
+        "median_mm": median,
+        "std_mm": math.sqrt(max(float(variance), 0.0)),
+        "p95_mm": p95,
+        "frac_over_spec": float(over),
+    }
+
+
+def _detection_counts(session: Session, dataset_id: int, model_set_id: int) -> tuple[int, int, int]:
+    """(detections, found, automatically accepted) of the pair."""
+    one = case((Detection.ok, 1), else_=0)
+    accepted = case((Detection.auto_verdict == "accepted", 1), else_=0)
+    n, found, auto = session.execute(
+        select(func.count(Detection.id), func.sum(one), func.sum(accepted))
+        .join(Pose, Pose.id == Detection.pose_id)
+        .where(Pose.dataset_id == dataset_id, Detection.model_set_id == model_set_id)
+    ).one()
+    return int(n or 0), int(found or 0), int(auto or 0)
+
+
+def _queue_candidates(
+    dataset_id: int, model_set_id: int, policy: Policy, user_id: int
+) -> Select[Any]:
+    """The pair's detections that may need verdicts, with what the queue's rule reads."""
+    verdicts = (
+        select(func.count())
+        .where(Review.detection_id == Detection.id)
+        .correlate(Detection)
+        .scalar_subquery()
+    )
+    mine = aliased(Review)
+    rejected = Detection.auto_verdict == "rejected"
+    over = func.coalesce(Residual.over_spec, False)
+    reasons: list[Any] = [verdicts > 0]
+    if policy.review_all:
+        reasons.append(True)
+    if policy.review_over_spec:
+        reasons.append(Residual.over_spec.is_(True))
+    if policy.review_near_boundary:
+        reasons.append(rejected)
+    return (
+        select(
+            verdicts,
+            over,
+            case((rejected, Detection.metrics)),
+            mine.id.is_not(None),
+        )
+        .join(Pose, Pose.id == Detection.pose_id)
+        .outerjoin(Residual, Residual.detection_id == Detection.id)
+        .outerjoin(mine, and_(mine.detection_id == Detection.id, mine.user_id == user_id))
+        .where(
+            Pose.dataset_id == dataset_id,
+            Detection.model_set_id == model_set_id,
+            Detection.consensus.not_like("adjudicated_%"),
+            verdicts < policy.required_verdicts,
+            or_(*reasons),
+        )
+    )
+
+
+def review_counts(
+    *, session: Session, dataset_id: int, model_set_id: int, user: User
+) -> dict[str, int]:
+    """The pair's queue length, over spec and near the boundary in it, and the user's share."""
+    policy = policy_of(session=session, dataset_id=dataset_id)
+    rule = shipped_rule()
+    out = {"queue": 0, "over_spec": 0, "near_boundary": 0, "mine": 0}
+    query = _queue_candidates(dataset_id, model_set_id, policy, user.id)
+    for count, over, metrics, judged in session.execute(
+        query.execution_options(yield_per=_STREAM_ROWS)
+    ):
+        near = False
+        if metrics is not None:
+            margin = acceptance_margin(metrics or {}, rule)
+            near = margin is None or margin >= -BOUNDARY_FRACTION
+        wanted = (
+            count > 0
+            or policy.review_all
+            or (policy.review_over_spec and bool(over))
+            or (policy.review_near_boundary and near)
+        )
+        if not wanted:
+            continue
+        out["queue"] += 1
+        out["over_spec"] += int(bool(over))
+        out["near_boundary"] += int(near)
+        out["mine"] += int(not judged)
+    return out
+
+
 def _pair_summary(
     session: Session, dataset: Dataset, model_set: CameraModelSet, user: User
 ) -> dict[str, Any]:
-    base = QueueFilter(dataset_id=dataset.id, model_set_id=model_set.id)
-    detections = list_detections(session=session, filters=base, limit=10**9)
-    residual_mm = [d.residual.residual_mm for d in detections if d.residual is not None]
-    summary = {k: _number(v) for k, v in summarize(residual_mm, spec_mm=dataset.spec_mm).items()}
-    queue = list_detections(
-        session=session, filters=QueueFilter(**{**base.__dict__, "needs_review": True}), limit=10**9
+    detections, found, accepted = _detection_counts(session, dataset.id, model_set.id)
+    summary = residual_summary(
+        session=session, dataset_id=dataset.id, model_set_id=model_set.id, spec_mm=dataset.spec_mm
     )
-    mine = list_detections(
-        session=session,
-        filters=QueueFilter(**{**base.__dict__, "needs_review": True, "unreviewed_by": user.id}),
-        limit=10**9,
-    )
-    rule = shipped_rule()
-    near = 0
-    for d in queue:
-        margin = acceptance_margin(d.metrics or {}, rule)
-        if d.auto_verdict == "rejected" and (margin is None or margin >= -BOUNDARY_FRACTION):
-            near += 1
     return {
         "dataset_id": dataset.id,
         "dataset": dataset.name,
         "model_set_id": model_set.id,
         "model_set": f"{model_set.name} v{model_set.version}",
-        "detections": len(detections),
-        "found": sum(1 for d in detections if d.ok),
-        "accepted": sum(1 for d in detections if d.auto_verdict == "accepted"),
-        "summary": summary,
-        "review": {
-            "queue": len(queue),
-            "over_spec": sum(1 for d in queue if d.residual is not None and d.residual.over_spec),
-            "near_boundary": near,
-            "mine": len(mine),
-        },
+        "detections": detections,
+        "found": found,
+        "accepted": accepted,
+        "summary": {k: _number(v) for k, v in summary.items()},
+        "review": review_counts(
+            session=session, dataset_id=dataset.id, model_set_id=model_set.id, user=user
+        ),
     }
 
 
