@@ -25,7 +25,7 @@ from sqlalchemy.orm import Session
 
 from app.models import Adjudication, Dataset, Detection, Pose, User
 from app.services.audit import sees_all
-from app.services.judgement import review_states, verdicts_by_detection
+from app.services.judgement import pair_states, pair_verdicts
 from kvres_core.scoring import (
     KappaResult,
     ScoreRecord,
@@ -51,22 +51,23 @@ def _clean(value: Any) -> Any:
 
 def score_records(
     *, session: Session, dataset: Dataset, model_set_id: int
-) -> tuple[list[ScoreRecord], dict[int, Pose]]:
-    """One record per detection of the dataset with the model set, and the detections' poses."""
+) -> tuple[list[ScoreRecord], dict[int, tuple[str, int]]]:
+    """One record per detection of the dataset with the model set, and each detection's
+    ``(pose key, sol)``."""
     rows = list(
         session.execute(
-            select(Detection.id, Detection.auto_verdict, Pose)
+            select(Detection.id, Detection.auto_verdict, Pose.data_set, Pose.pose_key, Pose.sol)
             .join(Pose, Pose.id == Detection.pose_id)
             .where(Pose.dataset_id == dataset.id, Detection.model_set_id == model_set_id)
             .order_by(Pose.sol, Detection.id)
         )
     )
-    verdicts = verdicts_by_detection(session=session, detection_ids=[r[0] for r in rows])
+    verdicts = pair_verdicts(session=session, dataset_id=dataset.id, model_set_id=model_set_id)
     records = [
-        ScoreRecord(pose.data_set or dataset.name, detection_id, auto, verdicts[detection_id])
-        for detection_id, auto, pose in rows
+        ScoreRecord(data_set or dataset.name, detection_id, auto, verdicts.get(detection_id, {}))
+        for detection_id, auto, data_set, _, _ in rows
     ]
-    return records, {detection_id: pose for detection_id, _, pose in rows}
+    return records, {detection_id: (key, sol) for detection_id, _, _, key, sol in rows}
 
 
 def _table(table: ScoreTable) -> dict[str, Any]:
@@ -96,7 +97,7 @@ def scoring_report(
     """
     records, poses = score_records(session=session, dataset=dataset, model_set_id=model_set_id)
     reviewers = sorted({name for r in records for name in r.verdicts})
-    truth = _adjudicated(session, list(poses))
+    truth = _adjudicated(session, dataset.id, model_set_id)
     report: dict[str, Any] = {
         "dataset_id": dataset.id,
         "model_set_id": model_set_id,
@@ -118,20 +119,20 @@ def scoring_report(
             "overall": _kappa(matrix.overall),
         }
     listed = disagreements(records)
-    states = review_states(
-        session=session,
-        detection_ids=[int(d.pose_id) for d in listed],  # type: ignore[call-overload]
-        user=user,
+    states = (
+        pair_states(session=session, dataset_id=dataset.id, model_set_id=model_set_id, user=user)
+        if listed
+        else {}
     )
     for d in listed:
         detection_id = int(d.pose_id)  # type: ignore[call-overload]
-        pose = poses[detection_id]
+        pose_key, sol = poses[detection_id]
         may_see = sees_all(user) or user.username in d.verdicts
         report["disagreements"].append(
             {
                 "detection_id": detection_id,
-                "pose_key": pose.pose_key,
-                "sol": pose.sol,
+                "pose_key": pose_key,
+                "sol": sol,
                 "data_set": d.data_set,
                 "auto_verdict": d.auto_verdict,
                 "n_found": d.n_found if may_see else None,
@@ -149,18 +150,19 @@ def scoring_report(
     return report
 
 
-def _adjudicated(session: Session, detection_ids: list[int]) -> dict[Any, str]:
-    """The standing adjudications of the detections: ``{detection id: verdict}``."""
-    out: dict[Any, str] = {}
-    for start in range(0, len(detection_ids), 500):
-        for detection_id, verdict in session.execute(
-            select(Adjudication.detection_id, Adjudication.verdict).where(
-                Adjudication.detection_id.in_(detection_ids[start : start + 500]),
-                Adjudication.active,
-            )
-        ):
-            out[detection_id] = verdict
-    return out
+def _adjudicated(session: Session, dataset_id: int, model_set_id: int) -> dict[Any, str]:
+    """The standing adjudications of the pair's detections: ``{detection id: verdict}``."""
+    rows = session.execute(
+        select(Adjudication.detection_id, Adjudication.verdict)
+        .join(Detection, Detection.id == Adjudication.detection_id)
+        .join(Pose, Pose.id == Detection.pose_id)
+        .where(
+            Pose.dataset_id == dataset_id,
+            Detection.model_set_id == model_set_id,
+            Adjudication.active,
+        )
+    )
+    return {detection_id: verdict for detection_id, verdict in rows}
 
 
 def _adjudication_url(dataset: Dataset, model_set_id: int, detection_id: int) -> str:

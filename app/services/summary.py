@@ -34,7 +34,7 @@ from app.models import (
 from app.services.consensus import Policy, policy_of
 from app.services.detections import BOUNDARY_FRACTION, acceptance_margin, shipped_rule
 
-__all__ = ["dashboard_summary", "residual_summary", "review_counts"]
+__all__ = ["dashboard_summary", "residual_summary", "review_counts", "summarize_values"]
 
 _STREAM_ROWS = 2000
 
@@ -89,7 +89,14 @@ def residual_summary(
     *, session: Session, dataset_id: int, model_set_id: int, spec_mm: float
 ) -> dict[str, Any]:
     """:func:`kvres_core.residuals.summarize` of a pair's residuals, computed in SQL."""
-    values = _pair_residuals(dataset_id, model_set_id)
+    return summarize_values(
+        session=session, values=_pair_residuals(dataset_id, model_set_id), spec_mm=spec_mm
+    )
+
+
+def summarize_values(*, session: Session, values: Select[Any], spec_mm: float) -> dict[str, Any]:
+    """:func:`kvres_core.residuals.summarize` of the lengths ``values`` selects (one column,
+    NULL left out), in SQL; None where it would give NaN."""
     sub = values.subquery()
     x = sub.c[0]
     n, mean, over = session.execute(

@@ -11,7 +11,7 @@ from app.core.errors import AppError
 from app.services.catalog import dataset_model_set_ids
 from app.services.scoring import scoring_report
 from app.services.summary import dashboard_summary
-from app.services.trend import residual_trend
+from app.services.trend import DEFAULT_MAX_POINTS, TrendFilter, residual_trend
 
 router = APIRouter(tags=["analysis"])
 
@@ -33,18 +33,24 @@ def read_trend(
     data_set: str | None = None,
     sol_min: int | None = None,
     sol_max: int | None = None,
+    max_points: Annotated[int, Query(ge=100, le=50_000)] = DEFAULT_MAX_POINTS,
 ) -> dict[str, Any]:
-    """Residual length vs sol, one panel per ``model_set_id`` (repeat the parameter)."""
-    return residual_trend(
-        session=session,
-        user=user,
-        model_set_ids=model_set_id,
+    """Residual length vs sol, one panel per ``model_set_id`` (repeat the parameter); a panel
+    of more than ``max_points`` points comes binned by sol (ask a narrower sol range)."""
+    filters = TrendFilter(
         rig_id=rig_id,
         dataset_id=dataset_id,
         resolution=resolution,
         data_set=data_set,
         sol_min=sol_min,
         sol_max=sol_max,
+    )
+    return residual_trend(
+        session=session,
+        user=user,
+        model_set_ids=model_set_id,
+        filters=filters,
+        max_points=max_points,
     )
 
 
