@@ -57,17 +57,29 @@ def _lerp(low: float, high: float, t: float) -> float:
     return high - (high - low) * (1.0 - t) if t >= 0.5 else low + (high - low) * t
 
 
-def _ranked_value(session: Session, values: Select[Any], n: int, q: float) -> float:
-    """The ``q`` quantile of ``n`` values by the ordered rows at its rank (numpy's 'linear')."""
-    rank = q * (n - 1)
-    low = math.floor(rank)
-    column = values.selected_columns[0]
-    pair = list(session.scalars(values.order_by(column).offset(low).limit(2)))
-    if len(pair) == 1 or rank == low:
-        return float(pair[0])
-    if q == 0.5:  # numpy's median: the mean of the two middle values
-        return (float(pair[0]) + float(pair[1])) / 2.0
-    return _lerp(float(pair[0]), float(pair[1]), rank - low)
+def _ranked_values(
+    session: Session, values: Select[Any], n: int, quantiles: tuple[float, ...]
+) -> list[float]:
+    """The quantiles of ``n`` values from the rows at their ranks in one ordered pass
+    (a window function), interpolated as numpy's 'linear' (the median as numpy's)."""
+    sub = values.subquery()
+    x = sub.c[0]
+    ranks = [q * (n - 1) for q in quantiles]
+    wanted = sorted({r for rank in ranks for r in (math.floor(rank), math.ceil(rank))})
+    numbered = select(x.label("x"), (func.row_number().over(order_by=x) - 1).label("rank"))
+    inner = numbered.subquery()
+    rows = session.execute(select(inner.c.rank, inner.c.x).where(inner.c.rank.in_(wanted)))
+    at = {int(rank): value for rank, value in rows}
+    out = []
+    for q, rank in zip(quantiles, ranks, strict=True):
+        low, high = float(at[math.floor(rank)]), float(at[math.ceil(rank)])
+        if rank == math.floor(rank):
+            out.append(low)
+        elif q == 0.5:  # numpy's median: the mean of the two middle values
+            out.append((low + high) / 2.0)
+        else:
+            out.append(_lerp(low, high, rank - math.floor(rank)))
+    return out
 
 
 def _quantiles(session: Session, values: Select[Any], n: int) -> tuple[float, float]:
@@ -82,7 +94,8 @@ def _quantiles(session: Session, values: Select[Any], n: int) -> tuple[float, fl
             )
         ).one()
         return float(row[0]), float(row[1])
-    return _ranked_value(session, values, n, 0.5), _ranked_value(session, values, n, 0.95)
+    median, p95 = _ranked_values(session, values, n, (0.5, 0.95))
+    return median, p95
 
 
 def residual_summary(
@@ -99,8 +112,13 @@ def summarize_values(*, session: Session, values: Select[Any], spec_mm: float) -
     NULL left out), in SQL; None where it would give NaN."""
     sub = values.subquery()
     x = sub.c[0]
-    n, mean, over = session.execute(
-        select(func.count(x), func.avg(x), func.avg(case((x > spec_mm, 1.0), else_=0.0)))
+    n, mean, square, over = session.execute(
+        select(
+            func.count(x),
+            func.avg(x),
+            func.avg(x * x),
+            func.avg(case((x > spec_mm, 1.0), else_=0.0)),
+        )
     ).one()
     if not n:
         return {
@@ -112,7 +130,7 @@ def summarize_values(*, session: Session, values: Select[Any], spec_mm: float) -
             "frac_over_spec": None,
         }
     mean = float(mean)
-    variance = session.scalar(select(func.avg((x - mean) * (x - mean)))) or 0.0
+    variance = float(square) - mean * mean
     median, p95 = _quantiles(session, values, int(n))
     return {
         "count": int(n),

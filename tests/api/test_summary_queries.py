@@ -103,10 +103,10 @@ def test_aggregate_summary_matches_the_listing(client: TestClient, viewer: int) 
 def test_summary_query_count_does_not_grow_with_the_detections(client: TestClient) -> None:
     _seed(client)
     engine = sessions(client)().get_bind()
-    statements: list[str] = []
+    statements: list[tuple[int, str]] = []
 
     def count(*args: Any) -> None:
-        statements.append(str(args[2]))
+        statements.append((len(args[3] or ()), str(args[2])))
 
     with sessions(client)() as session:
         user = session.scalars(select(User)).first()
@@ -118,4 +118,5 @@ def test_summary_query_count_does_not_grow_with_the_detections(client: TestClien
             event.remove(engine, "before_cursor_execute", count)
     # Catalogue queries plus a fixed number per pair, for 1,101 detections in two pairs.
     assert len(statements) < 30, len(statements)
-    assert not any(" IN (" in s for s in statements)
+    # No parameter list that grows with the data (an IN of every id).
+    assert max(statements)[0] <= 10, max(statements)
