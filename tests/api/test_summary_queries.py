@@ -24,7 +24,7 @@ from app.services.detections import (
 from app.services.summary import dashboard_summary
 from kvres_core.residuals import summarize
 from tests.bulk_rows import bulk_dataset
-from tests.factories import sessions
+from tests.factories import login, make_user, sessions
 
 
 def _listed_pair(
@@ -120,3 +120,30 @@ def test_summary_query_count_does_not_grow_with_the_detections(client: TestClien
     assert len(statements) < 30, len(statements)
     # No parameter list that grows with the data (an IN of every id).
     assert max(statements)[0] <= 10, max(statements)
+
+
+def test_trend_bins_above_max_points_and_narrows_to_raw_points(client: TestClient) -> None:
+    (rows, _), _ = _seed(client)
+    make_user(client, "viewer")
+    login(client, "viewer")
+    params = {"model_set_id": rows.model_set_id, "dataset_id": rows.dataset_id}
+    raw = client.get("/api/v1/trend", params={**params, "max_points": 1000}).json()["panels"][0]
+    assert not raw["binned"] and not raw["bins"]
+    binned = client.get("/api/v1/trend", params={**params, "max_points": 100}).json()["panels"][0]
+    assert binned["binned"] and not binned["points"]
+    assert binned["summary"] == raw["summary"]
+    assert sum(b["count"] for b in binned["bins"]) == len(raw["points"])
+    for b in binned["bins"][:3]:
+        inside = [p for p in raw["points"] if b["sol_min"] <= p["sol"] <= b["sol_max"]]
+        assert b["count"] == len(inside)
+        assert b["max_mm"] == max(p["residual_mm"] for p in inside)
+        assert b["over_spec"] == sum(p["residual_mm"] > 10.0 for p in inside)
+    b = binned["bins"][0]
+    narrow = client.get(
+        "/api/v1/trend",
+        params={**params, "max_points": 100, "sol_min": b["sol_min"], "sol_max": b["sol_max"]},
+    ).json()["panels"][0]
+    assert not narrow["binned"]
+    assert narrow["points"] == [p for p in raw["points"] if p["sol"] <= b["sol_max"]]
+    too_few = client.get("/api/v1/trend", params={**params, "max_points": 5})
+    assert too_few.status_code == 422
