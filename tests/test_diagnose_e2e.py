@@ -178,7 +178,7 @@ def test_diagnosed_camera_rotation_is_saved_as_a_camera_model_set(
     camera_run: tuple[Path, Path, str],
 ) -> None:
     mission, out, printed = camera_run
-    assert "1. camera_rotation(camera=right): rotation_rad = [" in printed
+    assert " 1. camera_rotation of the right camera: rotation (" in printed
     assert not (out / "arm.json").exists()  # no arm finding, no arm model
     nominal = read_dataset(mission).model_sets["atlo"]
     folder = out / "cameras" / "atlo-diagnosed"

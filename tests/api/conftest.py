@@ -56,9 +56,11 @@ def database_backend() -> Iterator[str]:
         _POSTGRES_ADMIN_URL.clear()
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def dask_scheduler() -> Iterator[str]:
-    """The address of an in-process LocalCluster of two one-thread workers (shared by tests)."""
+    """The address of an in-process LocalCluster of two one-thread workers, shared by a test
+    module's tests and closed after it (its threads draw from ``random``, which hypothesis,
+    in later modules, takes for a strategy's own use)."""
     from distributed import LocalCluster
 
     with LocalCluster(

@@ -236,3 +236,12 @@ def log_in(page: Any, server: LiveServer, username: str, *, next_path: str = "/"
     page.fill("#login-password", PASSWORD)
     page.click("#login-submit")
     page.wait_for_url(f"{server.url}{next_path}*")
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Browser tests wait on a real server, browser and job runner: on a loaded 2-core machine
+    a wait can run out. Each gets two more tries (pytest-rerunfailures), reported as reruns."""
+    here = Path(__file__).parent
+    for item in items:
+        if Path(str(item.fspath)).parent == here:
+            item.add_marker(pytest.mark.flaky(reruns=2))

@@ -2,11 +2,18 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Any
 
-from fastapi import APIRouter, Query
+from fastapi import APIRouter
 
-from app.api.deps import CurrentUser, DetectionDep, SessionDep
+from app.api.deps import (
+    CurrentUser,
+    DetectionDep,
+    IdListQuery,
+    OptionalIdQuery,
+    OptionalSolQuery,
+    SessionDep,
+)
 from app.services.orientation import OrientationOut, detection_orientation, orientation_trend
 
 router = APIRouter(tags=["orientation"])
@@ -24,11 +31,11 @@ def read_orientation(
 def read_orientation_trend(
     session: SessionDep,
     user: CurrentUser,
-    model_set_id: Annotated[list[int], Query()],
-    dataset_id: int | None = None,
+    model_set_id: IdListQuery,
+    dataset_id: OptionalIdQuery = None,
     resolution: str | None = None,
-    sol_min: int | None = None,
-    sol_max: int | None = None,
+    sol_min: OptionalSolQuery = None,
+    sol_max: OptionalSolQuery = None,
 ) -> dict[str, Any]:
     """Orientation residual vs sol, one panel per ``model_set_id`` (repeat the parameter)."""
     return orientation_trend(
