@@ -16,6 +16,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -72,6 +73,39 @@ def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
+
+
+@contextmanager
+def running_server(root: Path, env: dict[str, str]) -> Iterator[str]:
+    """The app under uvicorn on a free loopback port, its log in ``root/server.log``: the
+    base URL once ``/api/v1/health`` answers; stopped on exit."""
+    port = _free_port()
+    url = f"http://127.0.0.1:{port}"
+    command = [sys.executable, "-m", "uvicorn", "app.main:app", "--host", "127.0.0.1"]
+    with (root / "server.log").open("w") as log:
+        server = subprocess.Popen(
+            [*command, "--port", str(port)], env=env, stdout=log, stderr=subprocess.STDOUT
+        )
+        try:
+            deadline = time.monotonic() + 30.0
+            while True:
+                try:
+                    if httpx.get(f"{url}/api/v1/health", timeout=5.0).status_code == 200:
+                        break
+                except httpx.TransportError:
+                    pass
+                if server.poll() is not None or time.monotonic() > deadline:
+                    log.flush()
+                    text = (root / "server.log").read_text()
+                    raise RuntimeError(f"the server did not start: {text}")
+                time.sleep(0.1)
+            yield url
+        finally:
+            server.terminate()
+            try:
+                server.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                server.kill()
 
 
 @dataclass
@@ -149,62 +183,29 @@ def live_server(
             capture_output=True,
             text=True,
         )
-    port = _free_port()
-    url = f"http://127.0.0.1:{port}"
-    log = (root / "server.log").open("w")
-    server = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "uvicorn",
-            "app.main:app",
-            "--host",
-            "127.0.0.1",
-            "--port",
-            str(port),
-        ],
-        env=env,
-        stdout=log,
-        stderr=subprocess.STDOUT,
-    )
-    admin = httpx.Client(timeout=30.0)
-    try:
-        deadline = time.monotonic() + 30.0
-        while True:
-            try:
-                if admin.get(f"{url}/api/v1/health").status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            if server.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError(f"the server did not start: {(root / 'server.log').read_text()}")
-            time.sleep(0.1)
-        _login(admin, url, "admin")
-        job = admin.post(f"{url}/api/v1/datasets/ingest", json={"path": str(dataset)}).json()
-        ingested = _wait_job(admin, url, job["id"])
-        assert ingested["status"] == "succeeded", ingested
-        dataset_id = ingested["result"]["dataset_id"]
-        model_set_id = ingested["result"]["model_sets"][0]["id"]
-        job = admin.post(
-            f"{url}/api/v1/datasets/{dataset_id}/detect", json={"model_set_id": model_set_id}
-        ).json()
-        detected = _wait_job(admin, url, job["id"])
-        assert detected["status"] == "succeeded", detected
-        # Every detection needs two verdicts, so each reviewer's queue starts with all four.
-        policy = admin.put(
-            f"{url}/api/v1/datasets/{dataset_id}/review-policy",
-            json={"required_verdicts": 2, "review_all": True},
-        )
-        policy.raise_for_status()
-        yield LiveServer(url, dataset_id, model_set_id, admin, data_dir)
-    finally:
-        admin.close()
-        server.terminate()
+    with running_server(root, env) as url:
+        admin = httpx.Client(timeout=30.0)
         try:
-            server.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            server.kill()
-        log.close()
+            _login(admin, url, "admin")
+            job = admin.post(f"{url}/api/v1/datasets/ingest", json={"path": str(dataset)}).json()
+            ingested = _wait_job(admin, url, job["id"])
+            assert ingested["status"] == "succeeded", ingested
+            dataset_id = ingested["result"]["dataset_id"]
+            model_set_id = ingested["result"]["model_sets"][0]["id"]
+            job = admin.post(
+                f"{url}/api/v1/datasets/{dataset_id}/detect", json={"model_set_id": model_set_id}
+            ).json()
+            detected = _wait_job(admin, url, job["id"])
+            assert detected["status"] == "succeeded", detected
+            # Every detection needs two verdicts, so each reviewer's queue starts with all four.
+            policy = admin.put(
+                f"{url}/api/v1/datasets/{dataset_id}/review-policy",
+                json={"required_verdicts": 2, "review_all": True},
+            )
+            policy.raise_for_status()
+            yield LiveServer(url, dataset_id, model_set_id, admin, data_dir)
+        finally:
+            admin.close()
 
 
 @pytest.fixture(scope="session")

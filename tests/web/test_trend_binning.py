@@ -6,9 +6,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import httpx
@@ -18,30 +16,9 @@ from sqlalchemy.orm import Session
 
 from tests.bulk_rows import bulk_dataset
 from tests.factories import PASSWORD
-from tests.web.conftest import SECRET, LiveServer, _free_port, _login, log_in
+from tests.web.conftest import SECRET, LiveServer, _login, log_in, running_server
 
 DETECTIONS = 4000
-
-
-def _start(root: Path, env: dict[str, str]) -> tuple[subprocess.Popen[bytes], str, Any]:
-    port = _free_port()
-    log = (root / "server.log").open("w")
-    server = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "uvicorn",
-            "app.main:app",
-            "--host",
-            "127.0.0.1",
-            "--port",
-            str(port),
-        ],
-        env=env,
-        stdout=log,
-        stderr=subprocess.STDOUT,
-    )
-    return server, f"http://127.0.0.1:{port}", log
 
 
 @pytest.fixture(scope="module")
@@ -66,26 +43,13 @@ def big_server(browser_path: str, tmp_path_factory: pytest.TempPathFactory) -> I
     with Session(engine) as session:
         rows = bulk_dataset(session, detections=DETECTIONS, name="many")
     engine.dispose()
-    server, url, log = _start(root, env)
-    client = httpx.Client(timeout=30.0)
-    try:
-        deadline = time.monotonic() + 30.0
-        while True:
-            try:
-                if client.get(f"{url}/api/v1/health").status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            if server.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError((root / "server.log").read_text())
-            time.sleep(0.1)
-        _login(client, url, "ann")
-        yield LiveServer(url, rows.dataset_id, rows.model_set_id, client)
-    finally:
-        client.close()
-        server.terminate()
-        server.wait(timeout=10)
-        log.close()
+    with running_server(root, env) as url:
+        client = httpx.Client(timeout=30.0)
+        try:
+            _login(client, url, "ann")
+            yield LiveServer(url, rows.dataset_id, rows.model_set_id, client)
+        finally:
+            client.close()
 
 
 def _drag(page: Any, sol_from: float, sol_to: float) -> None:
