@@ -20,6 +20,7 @@ import logging
 import threading
 from collections.abc import Callable
 from concurrent.futures import Executor, Future, InvalidStateError
+from concurrent.futures import wait as futures_wait
 from dataclasses import dataclass
 from typing import Any, ParamSpec, TypeVar
 
@@ -87,7 +88,7 @@ class DaskExecutor(Executor):
     def __init__(self, client: Any, cluster: Any = None) -> None:
         self._client = client
         self._cluster = cluster
-        self._tasks: set[Any] = set()
+        self._tasks: dict[Any, Future[Any]] = {}
         self._lock = threading.Lock()
         self._closed = False
 
@@ -111,7 +112,7 @@ class DaskExecutor(Executor):
         task = self._client.submit(fn, *args, pure=False, **kwargs)
         out: Future[_T] = Future()
         with self._lock:
-            self._tasks.add(task)
+            self._tasks[task] = out
         out.add_done_callback(lambda f: task.cancel() if f.cancelled() else None)
         self._client.loop.add_callback(self._transfer, task, out)
         return out
@@ -135,7 +136,7 @@ class DaskExecutor(Executor):
                 out.set_exception(exc)
         finally:
             with self._lock:
-                self._tasks.discard(task)
+                self._tasks.pop(task, None)
             task.release()
 
     def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
@@ -144,13 +145,13 @@ class DaskExecutor(Executor):
             return
         self._closed = True
         with self._lock:
-            pending = list(self._tasks)
+            pending = dict(self._tasks)
         if pending and (cancel_futures or not wait):
-            self._client.cancel(pending)
+            self._client.cancel(list(pending))
         elif pending:
-            from distributed import wait as wait_for
-
-            wait_for(pending)  # type: ignore[no-untyped-call]
+            # The outcomes as the runner sees them; the client is not the process's default,
+            # so distributed.wait (which looks for one) cannot be used here.
+            futures_wait(list(pending.values()))
         self._client.close()
         if self._cluster is not None:
             self._cluster.close()

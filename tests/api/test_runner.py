@@ -108,7 +108,11 @@ def test_store_error_fails_the_job_and_leaves_the_database_usable(
         assert job.error == "ValueError: store broke at 3"
         session.add(Rig(name="after"))
         session.commit()  # not locked
-        assert sorted(r.name for r in session.scalars(select(Rig))) == ["after", "r0", "r1", "r2"]
+        stored = {r.name for r in session.scalars(select(Rig))}
+    if isinstance(pool, ThreadPoolExecutor):  # one thread: items finish in order
+        assert stored == {"after", "r0", "r1", "r2"}
+    else:  # the cluster's two workers may finish item 3 before item 2
+        assert "after" in stored and stored - {"after"} <= {"r0", "r1", "r2"}
 
 
 def test_resume_interrupted_requeues_running_jobs(
