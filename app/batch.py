@@ -8,7 +8,7 @@ set (default: the primary one) as ``FILE.csv`` and ``FILE.json`` (default
 writes ``DIR/report.json`` (``spec/dataset-v1.md``, "The batch report"), the detection table of
 each model set (``DIR/detections/SET.{csv,json}``) and the cleaned export ``DIR/export/`` of
 the primary model set. Later stages add their report sections in :func:`run_dataset` through
-:func:`kvres_core.report.build_report`'s ``sections``. It prints the report's summary
+:func:`kvres_core.report.export.build_report`'s ``sections``. It prints the report's summary
 (:func:`app.report_text.run_summary`): the model sets against the spec, the refit's before and
 after, each finding in readable units, and where the files are.
 """
@@ -23,10 +23,10 @@ from app.diagnose import report_section
 from app.progress import progress_bar, stage
 from app.refit import refit_section
 from app.report_text import run_summary
-from kvres_core.dataset import Dataset, read_dataset
 from kvres_core.errors import ConfigurationError
+from kvres_core.io.dataset import Dataset, read_dataset
 from kvres_core.pipeline import PoseResult, process_dataset
-from kvres_core.report import (
+from kvres_core.report.export import (
     build_report,
     detection_rows,
     primary_model_set,

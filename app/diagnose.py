@@ -2,7 +2,7 @@
 
 ``kvres diagnose DATASET [--model-set S] [--out DIR]`` runs the pipeline with the primary
 model set (poses that measurements.csv covers skip detection), diagnoses the accepted
-detections (:mod:`kvres_core.diagnose_results`), prints the ranked findings and writes
+detections (:mod:`kvres_core.diagnosis.results`), prints the ranked findings and writes
 ``DIR/diagnosis.json`` (the report's ``diagnosis`` section), ``DIR/structure.json`` (the
 residuals against every factor, nominal and extended, for plots) and, when there are
 findings, the extended model: ``DIR/arm.json`` and/or the camera model set
@@ -24,8 +24,7 @@ import numpy as np
 
 from app.progress import progress_bar, stage
 from app.report_text import diagnosis_lines
-from kvres_core.dataset import Dataset, read_dataset
-from kvres_core.diagnose_results import (
+from kvres_core.diagnosis.results import (
     DatasetDiagnosis,
     diagnose_results,
     diagnosis_section,
@@ -33,8 +32,9 @@ from kvres_core.diagnose_results import (
     structure_data,
 )
 from kvres_core.errors import ConfigurationError
+from kvres_core.io.dataset import Dataset, read_dataset
 from kvres_core.pipeline import PoseResult, process_dataset
-from kvres_core.report import primary_model_set
+from kvres_core.report.export import primary_model_set
 
 __all__ = ["diagnose_dataset", "diagnosis_folder", "format_diagnosis", "report_section"]
 

@@ -17,12 +17,12 @@ from typing import TextIO
 
 import numpy as np
 
-from kvres_core.arm import fiducial_in_rover, mer_arm
-from kvres_core.articulation import ArmState, read_articulation
+from kvres_core.arm.kinematics import fiducial_in_rover, mer_arm
 from kvres_core.camera import CAHVORE, CameraModel, from_pds_label
 from kvres_core.errors import KVResError
-from kvres_core.pds import load_label, read_image
-from kvres_core.pds4 import read_pds4_image, read_pds4_label
+from kvres_core.io.articulation import ArmState, read_articulation
+from kvres_core.io.pds import load_label, read_image
+from kvres_core.io.pds4 import read_pds4_image, read_pds4_label
 
 __all__ = ["ToolCheck", "inspect_products", "label_files", "tool_check"]
 

@@ -12,7 +12,7 @@ full and half resolution, with provenance:
 
 It then prints the held-out comparison: the residual statistics (count, mean, median, std,
 95th percentile, share over the spec) of every model set, the new one included, in each
-standard window (:func:`kvres_core.compare.standard_windows`) of the accepted rows outside
+standard window (:func:`kvres_core.hips.compare.standard_windows`) of the accepted rows outside
 the training window. When the window is the whole dataset there is nothing held out and the
 table, marked so, is of the training rows.
 
@@ -35,15 +35,6 @@ from app.progress import progress_bar
 from app.refit_args import SUBSETS, WEIGHTS
 from app.report_text import refit_lines
 from kvres_core.camera.params import Subset
-from kvres_core.compare import (
-    Correspondences,
-    compare_model_sets,
-    correspondences_from_dataset,
-    correspondences_from_results,
-    standard_windows,
-    window_mask,
-)
-from kvres_core.dataset import Dataset, Measurement, read_dataset
 from kvres_core.errors import ConfigurationError
 from kvres_core.hips import (
     LOSSES,
@@ -55,8 +46,15 @@ from kvres_core.hips import (
     save_model_set,
     target_weights,
 )
+from kvres_core.hips.compare import compare_model_sets, standard_windows, window_mask
+from kvres_core.hips.correspondences import (
+    Correspondences,
+    correspondences_from_dataset,
+    correspondences_from_results,
+)
+from kvres_core.io.dataset import Dataset, Measurement, read_dataset
 from kvres_core.pipeline import PoseResult, process_dataset
-from kvres_core.report import primary_model_set
+from kvres_core.report.export import primary_model_set
 
 __all__ = [
     "SUBSETS",
@@ -227,7 +225,7 @@ def _cell(key: str, fmt: str, value: Any) -> str:
 
 
 def comparison_lines(table: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> list[str]:
-    """A text table of :func:`kvres_core.compare.compare_model_sets`: window, model set,
+    """A text table of :func:`kvres_core.hips.compare.compare_model_sets`: window, model set,
     count, mean, median, std, p95 (mm) and share over the spec."""
     head = ["window", "model set", *(label for _, label, _ in _STATS)]
     body = []

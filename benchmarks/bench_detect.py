@@ -15,7 +15,7 @@ detector gets the same template of that prediction, the same image and the same 
 3. ``detect_ellipse``: ``cv2.Canny`` edges and ``cv2.fitEllipse`` on the ring contours.
 
 Columns: **detected** = correct detections (within 1 px of the true centre at full resolution,
-0.5 px at half) over plates truly visible and detectable (:func:`kvres_core.metrics.
+0.5 px at half) over plates truly visible and detectable (:func:`kvres_core.detection.metrics.
 is_detectable` of the truth, as ``benchmarks/fit_acceptance.py`` labels them); **type I** and
 **accepted** = false-positive rate and the share of detectable plates accepted and correct
 after each method's own acceptance rule, every method's fitted alike: two-fold over the poses
@@ -31,9 +31,10 @@ is detected in parallel over poses.
 
 ``--stages`` also prints where the directed-edge detector's time goes, per resolution (median
 over images of the best of ``--repeat`` runs of each stage): the score points and their
-bilinear weights (:func:`kvres_core.score_maps.search_points`), the integer map
-(:func:`~kvres_core.score_maps.coarse_map`, one ``cv2.matchTemplate``), the 0.1 px map
-(:func:`~kvres_core.score_maps.fine_map`), and the rest of the call (contrast, peak, paraboloid,
+bilinear weights (:func:`kvres_core.detection.score_maps.search_points`), the integer map
+(:func:`~kvres_core.detection.score_maps.coarse_map`, one ``cv2.matchTemplate``), the 0.1 px map
+(:func:`~kvres_core.detection.score_maps.fine_map`), and the rest of the call (contrast, peak,
+paraboloid,
 runner-up, result) as the whole call less those; the template build, outside every method's
 timing, for reference, warm (the ring points in the tool frame, which depend only on the
 fiducial, from the cache) and cold (cache cleared first); and, per resolution, the directed
@@ -56,27 +57,27 @@ from typing import Any
 import numpy as np
 from fit_acceptance import FIT_METRICS, FIXED_THRESHOLDS, GUARD_QUANTILE, _true_camera
 
-from kvres_core.acceptance import (
+from kvres_core.arm.kinematics import forward_kinematics
+from kvres_core.detection.acceptance import (
     METRIC_SENSE,
     AcceptanceRule,
     evaluate_acceptance,
     fit_acceptance,
 )
-from kvres_core.arm import forward_kinematics
-from kvres_core.baselines import detect_ellipse, detect_ncc
-from kvres_core.dataset import Dataset, read_dataset, read_image
-from kvres_core.detect import DEFAULT_WINDOW_PX, detect_fiducial
-from kvres_core.epipolar import epipolar_departures
-from kvres_core.metrics import (
+from kvres_core.detection.baselines import detect_ellipse, detect_ncc
+from kvres_core.detection.detector import DEFAULT_WINDOW_PX, detect_fiducial
+from kvres_core.detection.metrics import (
     detection_metrics,
     is_correct,
     is_detectable,
     ring_minor_radius_px,
 )
-from kvres_core.score_maps import coarse_map, fine_cells, fine_map, search_points
+from kvres_core.detection.score_maps import coarse_map, fine_cells, fine_map, search_points
+from kvres_core.detection.template import _rings_in_tool, build_template
+from kvres_core.geometry.epipolar import epipolar_departures
+from kvres_core.geometry.stereo import triangulate
+from kvres_core.io.dataset import Dataset, read_dataset, read_image
 from kvres_core.sim import NuisanceRates, simulate
-from kvres_core.stereo import triangulate
-from kvres_core.template import _rings_in_tool, build_template
 from kvres_core.transforms import matrix_from_rotvec
 
 METHODS: dict[str, Callable[..., Any]] = {

@@ -32,9 +32,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from kvres_core.causes import Cause
-from kvres_core.dataset import ModelSet
-from kvres_core.diagnose import Finding, diagnose
+from kvres_core.diagnosis.causes import Cause
+from kvres_core.diagnosis.diagnose import Finding, diagnose
+from kvres_core.io.dataset import ModelSet
 from kvres_core.sim import Effect
 from tests.diagnose_scenes import (
     DRIVEN_KINDS,

@@ -7,7 +7,7 @@ base turned by 0.1-0.5 degrees or shifted by 2-5 mm), constant, from an onset so
 renders a small full-resolution mission with it (:func:`kvres_core.sim.simulate`, no landing
 shift, a few shadows and low-contrast plates), runs the pipeline with the primary model set
 and the shipped acceptance rule, diagnoses the accepted detections
-(:func:`kvres_core.diagnose_results.diagnose_results`) and scores the result as the tests do:
+(:func:`kvres_core.diagnosis.results.diagnose_results`) and scores the result as the tests do:
 the top finding (or its confounded group) names the cause, the estimate lies within 3 standard
 errors and 15 % of the truth, the onset within 5 % of the sol range, the gain is positive; a
 null trial must give no finding (its failures are the false discoveries). A pair trial must
@@ -46,10 +46,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from kvres_core.causes import Cause
-from kvres_core.dataset import read_dataset
-from kvres_core.diagnose_results import diagnose_results
-from kvres_core.findings import Finding
+from kvres_core.diagnosis.causes import Cause
+from kvres_core.diagnosis.findings import Finding
+from kvres_core.diagnosis.results import diagnose_results
+from kvres_core.io.dataset import read_dataset
 from kvres_core.pipeline import process_dataset
 from kvres_core.sim import Effect, NuisanceRates, mer_rig, simulate
 from tests.diagnose_scenes import draw_driven, draw_outside, effect_strength, score_driven

@@ -50,15 +50,12 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from kvres_core.arm import fiducial_in_rover  # noqa: E402
+from kvres_core.arm.kinematics import fiducial_in_rover  # noqa: E402
 from kvres_core.camera import half_resolution  # noqa: E402
-from kvres_core.compare import (  # noqa: E402
-    Correspondences,
-    calibration_efficiency,
-    evaluate_model_set,
-)
-from kvres_core.dataset import ModelSet  # noqa: E402
 from kvres_core.hips import refit_camera_models  # noqa: E402
+from kvres_core.hips.compare import calibration_efficiency, evaluate_model_set  # noqa: E402
+from kvres_core.hips.correspondences import Correspondences  # noqa: E402
+from kvres_core.io.dataset import ModelSet  # noqa: E402
 from kvres_core.sim import lab_rig, landing_shift, mer_rig, parse_effect, true_world  # noqa: E402
 from kvres_core.sim.poses import sample_poses  # noqa: E402
 from tests.lab_scenes import (  # noqa: E402

@@ -11,10 +11,10 @@ is predicted with the nominal arm and a seeded random error (``--error-mm``, ``-
 triangulated with the true camera models (so that the table measures the normal, not the
 camera models), and its normal is measured from that start by:
 
-1. ``rings (edges)``: :func:`kvres_core.plate_normal.measure_plate_normal`, the shipped method;
-2. ``rings (score)``: the same unknowns with the directed-edge score maximised (only with
+1. ``rings (edges)``: :func:`kvres_core.detection.plate_normal.measure_plate_normal`, the shipped
+method; 2. ``rings (score)``: the same unknowns with the directed-edge score maximised (only with
    ``--score``: a simplex search, about ten times slower);
-3. ``ellipse (OpenCV)``: :func:`kvres_core.ellipse_normal.ellipse_normal`, the baseline.
+3. ``ellipse (OpenCV)``: :func:`kvres_core.detection.ellipse_normal.ellipse_normal`, the baseline.
 
 Rows: resolution and the view angle (the mean over the two cameras of the true angle between
 the plate's normal and the line of sight), degrees; columns: poses (plates visible in both
@@ -28,12 +28,12 @@ Then, with the noise measured above at full resolution (the triangulated centre'
 axis, the normal's per tilt component), the poses needed to find a hidden wrist (joint 5)
 offset or tool rotation at 5 sigma from the position alone and from position and orientation
 (one-parameter Fisher information over the mission's poses, in order, cycling:
-:mod:`kvres_core.orientation_evidence`), and the ratio of the information per pose with and
-without orientation (how many times fewer poses reach the same significance). Last, the HIPS
+:mod:`kvres_core.diagnosis.orientation_evidence`), and the ratio of the information per pose with
+and without orientation (how many times fewer poses reach the same significance). Last, the HIPS
 Table I analogue on a rendered lab session (``--lab-poses``, 0 skips it): the triad's
 orientation errors against each plate's rings alone
-(:func:`kvres_core.orientation_table.plate_table_one`), through the pipeline. And plates drawn
-at set view angles from face-on (``--drawn`` per angle, 0 skips), which the missions lack.
+(:func:`kvres_core.report.orientation_table.plate_table_one`), through the pipeline. And plates
+drawn at set view angles from face-on (``--drawn`` per angle, 0 skips), which the missions lack.
 """
 
 from __future__ import annotations
@@ -51,19 +51,19 @@ from typing import Any
 import numpy as np
 from fit_acceptance import _true_camera
 
-from kvres_core.arm import forward_kinematics
-from kvres_core.dataset import Dataset, read_dataset, read_image
-from kvres_core.detect import detect_fiducial
-from kvres_core.ellipse_normal import ellipse_normal
-from kvres_core.fiducials import Fiducial, mbcp, plane_basis
-from kvres_core.orientation import azimuth_elevation
-from kvres_core.orientation_evidence import detection_z, pose_jacobians
-from kvres_core.orientation_table import plate_table_one
+from kvres_core.arm.kinematics import forward_kinematics
+from kvres_core.detection.detector import detect_fiducial
+from kvres_core.detection.ellipse_normal import ellipse_normal
+from kvres_core.detection.fiducials import Fiducial, mbcp, plane_basis
+from kvres_core.detection.plate_normal import measure_plate_normal
+from kvres_core.detection.template import build_template
+from kvres_core.diagnosis.orientation_evidence import detection_z, pose_jacobians
+from kvres_core.geometry.orientation import azimuth_elevation
+from kvres_core.geometry.stereo import triangulate
+from kvres_core.io.dataset import Dataset, read_dataset, read_image
 from kvres_core.pipeline import process_pose
-from kvres_core.plate_normal import measure_plate_normal
+from kvres_core.report.orientation_table import plate_table_one
 from kvres_core.sim import simulate
-from kvres_core.stereo import triangulate
-from kvres_core.template import build_template
 from kvres_core.transforms import matrix_from_rotvec
 
 BINS_DEG = ((0.0, 20.0), (20.0, 40.0), (40.0, 65.0))

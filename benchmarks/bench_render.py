@@ -55,7 +55,7 @@ def _writer() -> Any:
 
         return write_frame
     except ImportError:  # an older simulator: the dataset writer at zlib level 1
-        from kvres_core.dataset import write_image
+        from kvres_core.io.dataset import write_image
 
         return lambda path, image: write_image(path, image, compression=1)
 

@@ -35,7 +35,7 @@ from app.services.detections import (
     shipped_rule,
 )
 from app.services.summary import residual_summary, review_counts
-from kvres_core.residuals import summarize
+from kvres_core.geometry.residuals import summarize
 from tests.bulk_rows import bulk_dataset
 
 

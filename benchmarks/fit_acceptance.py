@@ -10,13 +10,13 @@ simulator's defaults). Each pose runs through the pipeline (:func:`kvres_core.pi
 process_dataset`) with a rule that accepts every successful search, so that each detection
 keeps its metrics (ray gap included). Each detection (pose, fiducial, camera) is labelled from
 truth.json: correct when within 1 px (full) or 0.5 px (half) of the true image of the plate
-centre (:func:`kvres_core.metrics.is_correct`), and *detectable* by
-:func:`kvres_core.metrics.is_detectable` of the truth: the plate is in the image, facing the
-camera and not occluded, seen at most 75 deg from head-on, and its inner ring's image at least
+centre (:func:`kvres_core.detection.metrics.is_correct`), and *detectable* by
+:func:`kvres_core.detection.metrics.is_detectable` of the truth: the plate is in the image, facing
+the camera and not occluded, seen at most 75 deg from head-on, and its inner ring's image at least
 1.5 px in minor semi-axis. The table after the rule says how many rows each clause removes.
 
 The rule is fitted on every pose of the fitting set (seeds ``--seed`` and ``--seed + 1``) with
-:func:`kvres_core.acceptance.fit_acceptance` to :data:`FIT_TARGET_TYPE1`, and judged on a
+:func:`kvres_core.detection.acceptance.fit_acceptance` to :data:`FIT_TARGET_TYPE1`, and judged on a
 held-out challenge set of the same size simulated from the next two seeds: type I, type II and
 the detectable acceptance are printed for both, the held-out set per resolution. The rule is
 written as ``mbcp-v1.json`` with what it was fitted on and its held-out rates. truth.json is
@@ -36,7 +36,8 @@ from typing import Any
 
 import numpy as np
 
-from kvres_core.acceptance import (
+from kvres_core.camera import CAHV, CAHVOR, CAHVORE, CameraModel, half_resolution
+from kvres_core.detection.acceptance import (
     DEFAULT_FIT_METRICS,
     AcceptanceRule,
     Threshold,
@@ -44,9 +45,7 @@ from kvres_core.acceptance import (
     fit_acceptance,
     write_rule,
 )
-from kvres_core.camera import CAHV, CAHVOR, CAHVORE, CameraModel, half_resolution
-from kvres_core.dataset import read_dataset
-from kvres_core.metrics import (
+from kvres_core.detection.metrics import (
     MAX_DETECTABLE_VIEW_ANGLE_DEG,
     METRIC_NAMES,
     MIN_DETECTABLE_MINOR_PX,
@@ -54,6 +53,7 @@ from kvres_core.metrics import (
     is_detectable,
     ring_minor_radius_px,
 )
+from kvres_core.io.dataset import read_dataset
 from kvres_core.pipeline import PoseResult, process_dataset
 from kvres_core.sim import NuisanceRates, simulate
 
@@ -84,8 +84,8 @@ The ray gap measures the calibration as well as the detection: a camera turned b
 Held at 20 mm, it rejects only the gross false detections of one camera (off by tens of
 pixels).
 
-The epipolar departure (:mod:`kvres_core.epipolar`) is the ray gap with the calibration's part
-taken out: the distance of the pair from the epipolar field of its neighbours in time, which
+The epipolar departure (:mod:`kvres_core.geometry.epipolar`) is the ray gap with the calibration's
+part taken out: the distance of the pair from the epipolar field of its neighbours in time, which
 follows a moved camera. 0.5 px is the half-resolution tolerance of a correct detection; on the
 fitting set it is above the departure of every correct pair (full: q99 0.15 px, largest 0.17;
 half: q99 0.35 px, largest 0.48) and below 18 of the 22 wrong ones.
@@ -154,8 +154,8 @@ def label_detections(
 ) -> dict[str, Any]:
     """One row per (pose, fiducial, camera): metric columns, ``correct``, ``detectable``.
 
-    ``detectable`` is :func:`kvres_core.metrics.is_detectable` of the truth: visible, the true
-    view angle, and the minor semi-axis of the true image of the innermost ring (true pose,
+    ``detectable`` is :func:`kvres_core.detection.metrics.is_detectable` of the truth: visible, the
+    true view angle, and the minor semi-axis of the true image of the innermost ring (true pose,
     true camera model at the image's resolution).
 
     Returns

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from kvres_core.causes import (
+from kvres_core.diagnosis.causes import (
     Cause,
     Measurements,
     World,
@@ -25,9 +25,9 @@ from kvres_core.causes import (
     predict_changed,
     world_from_models,
 )
-from kvres_core.dataset import DatasetMeta, Measurement, ModelSet, write_dataset
-from kvres_core.dataset import Pose as DatasetPose
-from kvres_core.findings import Finding
+from kvres_core.diagnosis.findings import Finding
+from kvres_core.io.dataset import DatasetMeta, Measurement, ModelSet, write_dataset
+from kvres_core.io.dataset import Pose as DatasetPose
 from kvres_core.sim import Effect, effect_value, mer_rig, parse_effect, true_world
 from kvres_core.sim.poses import sample_poses
 from kvres_core.sim.world import Rig

@@ -23,11 +23,11 @@ from app.models import (
     User,
 )
 from app.services.users import create_user
-from kvres_core.arm import mer_arm
+from kvres_core.arm.kinematics import mer_arm
 from kvres_core.camera import CAHV
-from kvres_core.dataset import DatasetMeta, ModelSet, write_dataset, write_image
-from kvres_core.dataset import Pose as CorePose
-from kvres_core.fiducials import mbcp
+from kvres_core.detection.fiducials import mbcp
+from kvres_core.io.dataset import DatasetMeta, ModelSet, write_dataset, write_image
+from kvres_core.io.dataset import Pose as CorePose
 
 PASSWORD = "correct horse battery"
 _counter = itertools.count(1)
@@ -226,9 +226,9 @@ def write_browser_dataset(
     ``(offset, -offset / 2)`` px in both cameras, so every detection has distinct predicted
     and detected templates and a residual that grows with the offset.
     """
-    from kvres_core.arm import forward_kinematics
-    from kvres_core.dataset import Measurement
-    from kvres_core.template import build_template
+    from kvres_core.arm.kinematics import forward_kinematics
+    from kvres_core.detection.template import build_template
+    from kvres_core.io.dataset import Measurement
 
     left, right = hazcam_pair()
     arm = mer_arm("merb")

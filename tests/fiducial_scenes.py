@@ -17,7 +17,7 @@ import numpy as np
 from scipy import ndimage
 
 from kvres_core.camera import CAHV
-from kvres_core.fiducials import Fiducial, plane_basis
+from kvres_core.detection.fiducials import Fiducial, plane_basis
 from kvres_core.transforms import apply_transform, make_transform, matrix_from_rotvec
 
 HS_PX = 455.0  # MER front hazcam focal length in pixels at full resolution (MER_FACTS.md)

@@ -25,13 +25,13 @@ from typing import Any
 
 import numpy as np
 
-from kvres_core.arm import fiducial_in_rover
+from kvres_core.arm.kinematics import fiducial_in_rover
 from kvres_core.camera import CameraModel, CameraParametrisation
-from kvres_core.compare import Correspondences, Split, random_split
-from kvres_core.dataset import ModelSet
-from kvres_core.fiducials import Fiducial
+from kvres_core.detection.fiducials import Fiducial
 from kvres_core.hips import refit_camera_models
-from kvres_core.orientation import table_one, triad_errors
+from kvres_core.hips.correspondences import Correspondences, Split, random_split
+from kvres_core.hips.triad import table_one, triad_errors
+from kvres_core.io.dataset import ModelSet
 from kvres_core.sim import lab_rig, parse_effect, true_world
 from kvres_core.sim.poses import lab_poses
 from kvres_core.sim.render import build_scene, fiducial_truth
@@ -153,7 +153,7 @@ def grid_table_one(grid: LabGrid, *, split_seed: int = 3) -> tuple[dict[str, Any
     """(Table I rows, split, refit result): nominal, HIPS and true models on the test split.
 
     HIPS refits pose and intrinsics of both cameras on the training split from the nominal
-    models; the rows are :func:`kvres_core.orientation.table_one` of the test split.
+    models; the rows are :func:`kvres_core.geometry.orientation.table_one` of the test split.
     """
     split = paper_split(grid.data, seed=split_seed)
     train, test = grid.data.select(split.train), grid.data.select(split.test)

@@ -2,7 +2,7 @@
 
 Each pose is judged in its worker by the per-detection part of the acceptance rule; once the
 dataset's poses are in, :func:`judge_epipolar` measures every stereo pair's departure from the
-epipolar field of the other poses (:mod:`kvres_core.epipolar`, one field per resolution),
+epipolar field of the other poses (:mod:`kvres_core.geometry.epipolar`, one field per resolution),
 stores it as the detection's ``epipolar_departure_px`` metric and sets ``auto_verdict`` from
 the whole rule. The verdict is recomputed from the stored per-camera metrics, so running the
 step again (a resumed job, more poses) gives the same answer as running it once.
@@ -19,8 +19,8 @@ from sqlalchemy.orm import Session
 
 from app.models import CameraModelSet, Dataset, Detection, Pose
 from app.services.refit import core_model_set
-from kvres_core.acceptance import BATCH_METRICS, AcceptanceRule
-from kvres_core.epipolar import epipolar_departures
+from kvres_core.detection.acceptance import BATCH_METRICS, AcceptanceRule
+from kvres_core.geometry.epipolar import epipolar_departures
 from kvres_core.pipeline import default_rule
 
 __all__ = ["judge_epipolar"]

@@ -38,7 +38,7 @@ from app.services.carry_over import carry_over_note
 from app.services.consensus import Policy, policies, policy_of, policy_requires, visible_consensus
 from app.services.queue_checks import metric_checks
 from app.services.reviews import visible_reviews
-from kvres_core.acceptance import AcceptanceRule, rule_from_dict
+from kvres_core.detection.acceptance import AcceptanceRule, rule_from_dict
 from kvres_core.errors import ConfigurationError
 
 __all__ = [

@@ -3,8 +3,8 @@
 The job diagnoses one dataset's accepted detections with one model set (a detection is
 accepted as for the export: by its reviewers' consensus, else by its automatic verdict), in
 one work item: :func:`run_diagnosis` rebuilds the nominal arm, fiducials and cameras from the
-stored texts, calls :func:`kvres_core.diagnose.diagnose` (its own seeded train/test split),
-and returns the report's ``diagnosis`` section, the
+stored texts, calls :func:`kvres_core.diagnosis.diagnose.diagnose` (its own seeded train/test
+split), and returns the report's ``diagnosis`` section, the
 residual structure (residuals against every factor, quiver fields, 3D components; nominal and
 extended) and the extended model as texts. The document is written to
 ``DATA_DIR/diagnoses/job_ID.json``; :func:`save_extended_model` stores the extended model as a
@@ -34,13 +34,13 @@ from app.models import (
 from app.services.export import export_rows
 from app.services.model_sets import content_digest, link_model_set, store_model_set
 from app.services.orientation import orientation_observation, orientation_rows_of
-from kvres_core.arm import arm_from_dict, arm_to_dict
+from kvres_core.arm.kinematics import arm_from_dict, arm_to_dict
 from kvres_core.camera import CAHV, CAHVOR, CAHVORE, format_model, parse_model
-from kvres_core.dataset import ModelSet
-from kvres_core.diagnose import diagnose
-from kvres_core.diagnose_results import DatasetDiagnosis, diagnosis_section, structure_data
-from kvres_core.fiducials import fiducials_from_json
-from kvres_core.measurements import Measurements
+from kvres_core.detection.fiducials import fiducials_from_json
+from kvres_core.diagnosis.diagnose import diagnose
+from kvres_core.diagnosis.measurements import Measurements
+from kvres_core.diagnosis.results import DatasetDiagnosis, diagnosis_section, structure_data
+from kvres_core.io.dataset import ModelSet
 
 __all__ = [
     "diagnosis_document",

@@ -40,8 +40,8 @@ from app.models import (
 from app.services.audit import record_event
 from app.services.curated import curated_selection
 from kvres_core.camera import parse_model
-from kvres_core.dataset import Measurement, ModelSet, read_dataset, write_dataset
-from kvres_core.report import ORIENTATION_COLUMNS
+from kvres_core.io.dataset import Measurement, ModelSet, read_dataset, write_dataset
+from kvres_core.report.export import ORIENTATION_COLUMNS
 
 __all__ = [
     "EXPORT_COLUMNS",

@@ -29,11 +29,11 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from kvres_core.dataset import png_size
-from kvres_core.dataset import read_image as read_png
-from kvres_core.pds import load_label
-from kvres_core.pds import read_image as read_pds
-from kvres_core.pds4 import read_pds4_image
+from kvres_core.io.dataset import png_size
+from kvres_core.io.dataset import read_image as read_png
+from kvres_core.io.pds import load_label
+from kvres_core.io.pds import read_image as read_pds
+from kvres_core.io.pds4 import read_pds4_image
 
 __all__ = [
     "DECODE_SLOTS",

@@ -30,15 +30,15 @@ from app.models import (
 )
 from app.services.ingest_pds4 import arm_entry, pds4_files, read_pds4_folder
 from app.services.model_sets import content_digest, store_model_set
-from kvres_core.arm import arm_to_dict, mer_arm
-from kvres_core.articulation import read_articulation
+from kvres_core.arm.kinematics import arm_to_dict, mer_arm
 from kvres_core.camera import CameraModel as CoreCameraModel
 from kvres_core.camera import format_model, from_pds_label, half_resolution
-from kvres_core.dataset import Dataset as CoreDataset
-from kvres_core.dataset import read_dataset
+from kvres_core.detection.fiducials import fiducial_to_json, mbcp
 from kvres_core.errors import DatasetError, KVResError
-from kvres_core.fiducials import fiducial_to_json, mbcp
-from kvres_core.pds import load_label
+from kvres_core.io.articulation import read_articulation
+from kvres_core.io.dataset import Dataset as CoreDataset
+from kvres_core.io.dataset import read_dataset
+from kvres_core.io.pds import load_label
 
 __all__ = [
     "finish_ingest",
@@ -257,7 +257,11 @@ def read_pds_folder(path: Path, *, name: str | None = None) -> dict[str, Any]:
         "image_size": [1024, 1024],
         "fiducials": [fiducial_to_json(mbcp())],
         "meta_extra": {},
-        "arm": {"name": f"{rig}-nominal", "document": arm_doc, "provenance": "kvres_core.arm"},
+        "arm": {
+            "name": f"{rig}-nominal",
+            "document": arm_doc,
+            "provenance": "kvres_core.arm.kinematics",
+        },
         "model_sets": list(model_sets.values()),
         "poses": poses,
         "problems": problems,

@@ -4,7 +4,7 @@
 (:func:`app.services.ingest.read_pds_folder`): left and right images are paired by their
 product ids (the same id but for the eye letter, the second character: ``FLF_...`` /
 ``FRF_...``), each pair is a pose, the camera models are the labels' own (model set ``label``),
-the joint angles the Hall-sensor readings (:mod:`kvres_core.pds4` says why; both readings are
+the joint angles the Hall-sensor readings (:mod:`kvres_core.io.pds4` says why; both readings are
 kept in the pose's ``extra``), ``temperature_c`` the camera's temperature, the attitude from the
 gravity vector. KVRes ships no arm model for Mars 2020: without ``arm_path`` the dataset has
 none, the payload's ``missing`` says so, and detection refuses to run until one is given.
@@ -17,11 +17,11 @@ from pathlib import Path
 from typing import Any
 
 from app.services.model_sets import content_digest
-from kvres_core.arm_model import arm_to_dict, read_arm
+from kvres_core.arm.model import arm_to_dict, read_arm
 from kvres_core.camera import CameraModel, format_model, half_resolution
+from kvres_core.detection.fiducials import fiducial_to_json, mbcp
 from kvres_core.errors import DatasetError, KVResError
-from kvres_core.fiducials import fiducial_to_json, mbcp
-from kvres_core.pds4 import Pds4Label, Sensor, is_pds4_label, read_pds4_label
+from kvres_core.io.pds4 import Pds4Label, Sensor, is_pds4_label, read_pds4_label
 
 __all__ = ["NO_ARM_MODEL", "arm_entry", "pds4_files", "read_pds4_folder"]
 

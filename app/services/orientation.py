@@ -1,7 +1,8 @@
 """The plate's orientation per detection, for the review page and the trend's second panel.
 
 A detection's ``orientation`` row holds the plate normal measured from both images
-(:func:`kvres_core.plate_normal.measure_plate_normal`) and the orientation residual against the
+(:func:`kvres_core.detection.plate_normal.measure_plate_normal`) and the orientation residual
+against the
 arm model's normal. :func:`detection_orientation` adds what the review page draws: per camera,
 the measured normal as a short arrow from the triangulated centre, and the kinematic one from
 the kinematic centre, projected through the detection's camera models (pixels of the pose's
@@ -23,8 +24,8 @@ from sqlalchemy.orm import Session
 
 from app.models import CameraModel, CameraModelSet, Dataset, Detection, Orientation, Pose
 from kvres_core.camera import parse_model
-from kvres_core.dataset import DEFAULT_ORIENTATION_SPEC_DEG
 from kvres_core.errors import KVResError
+from kvres_core.io.dataset import DEFAULT_ORIENTATION_SPEC_DEG
 
 __all__ = [
     "ARROW_LENGTH_M",

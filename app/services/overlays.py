@@ -20,11 +20,11 @@ import numpy.typing as npt
 from sqlalchemy.orm import Session
 
 from app.models import ArmModel, CameraModel, Dataset, Detection
-from kvres_core.arm import arm_from_dict, forward_kinematics
+from kvres_core.arm.kinematics import arm_from_dict, forward_kinematics
 from kvres_core.camera import parse_model
+from kvres_core.detection.fiducials import fiducials_from_json
+from kvres_core.detection.template import build_template
 from kvres_core.errors import KVResError
-from kvres_core.fiducials import fiducials_from_json
-from kvres_core.template import build_template
 
 __all__ = ["detection_overlays", "ring_polylines"]
 

@@ -41,12 +41,12 @@ from typing import Any
 
 import numpy as np
 
-from kvres_core.acceptance import BATCH_METRICS
-from kvres_core.arm import arm_from_dict
+from kvres_core.arm.kinematics import arm_from_dict
 from kvres_core.camera import CameraModel, parse_model
-from kvres_core.dataset import Measurement, ModelSet, Pose, decode_image
+from kvres_core.detection.acceptance import BATCH_METRICS
+from kvres_core.detection.fiducials import fiducials_from_json
 from kvres_core.errors import KVResError
-from kvres_core.fiducials import fiducials_from_json
+from kvres_core.io.dataset import Measurement, ModelSet, Pose, decode_image
 from kvres_core.pipeline import (
     DEFAULT_RULE_NAME,
     CameraResult,

@@ -28,7 +28,7 @@ from app.models import (
 )
 from app.services.carry_over import carry_over_verdicts
 from app.services.consistency import judge_epipolar
-from kvres_core.residuals import summarize
+from kvres_core.geometry.residuals import summarize
 
 __all__ = ["ORIENTATION_FIELDS", "finish_detect", "plan_detect", "store_detect"]
 

@@ -15,8 +15,8 @@ from typing import Any, Literal
 
 from app.core.errors import AppError
 from app.schemas import MetricCheckOut
-from kvres_core.acceptance import AcceptanceRule
-from kvres_core.metrics import METRIC_NAMES
+from kvres_core.detection.acceptance import AcceptanceRule
+from kvres_core.detection.metrics import METRIC_NAMES
 
 __all__ = ["RESOLUTIONS", "check_queue_filter", "known_metric", "metric_checks"]
 
@@ -26,7 +26,8 @@ RESOLUTIONS: tuple[str, ...] = ("full", "half")
 
 
 def known_metric(name: str) -> bool:
-    """A metric of :data:`~kvres_core.metrics.METRIC_NAMES`, or one camera's (``_left``)."""
+    """A metric of :data:`~kvres_core.detection.metrics.METRIC_NAMES`, or one camera's
+    (``_left``)."""
     base = name.removesuffix("_left").removesuffix("_right")
     return name in METRIC_NAMES or base in METRIC_NAMES or name == "acceptance_margin"
 

@@ -37,19 +37,14 @@ from app.services.curated import Selection, curated_selection
 from app.services.jobs import create_job
 from app.services.model_sets import link_model_set, store_model_set
 from kvres_core.camera import CameraParametrisation, format_model, parse_model
-from kvres_core.compare import (
-    Correspondences,
-    compare_model_sets,
-    evaluate_model_set,
-    standard_windows,
-    trend,
-)
-from kvres_core.dataset import ModelSet
 from kvres_core.hips import (
     approach_weights,
     refit_camera_models,
     target_weights,
 )
+from kvres_core.hips.compare import compare_model_sets, evaluate_model_set, standard_windows, trend
+from kvres_core.hips.correspondences import Correspondences
+from kvres_core.io.dataset import ModelSet
 
 __all__ = [
     "REFIT_SUBSETS",
@@ -83,7 +78,7 @@ def _clean(value: Any) -> Any:
 
 
 def core_model_set(model_set: CameraModelSet) -> ModelSet:
-    """The stored set as a :class:`kvres_core.dataset.ModelSet` (explicit half models kept)."""
+    """The stored set as a :class:`kvres_core.io.dataset.ModelSet` (explicit half models kept)."""
     texts = {(m.resolution, m.camera): m for m in model_set.models}
     left, right = (parse_model(texts[("full", side)].model_text) for side in ("left", "right"))
     half = [texts.get(("half", side)) for side in ("left", "right")]

@@ -1,7 +1,7 @@
 """Scoring the detector against the reviewers, per data set (KVRes Tables 1 and 2).
 
 The records are the detections of one dataset and model set: ``(data-set tag, detection id,
-automatic verdict, {reviewer: verdict})``; the statistics are :mod:`kvres_core.scoring`'s
+automatic verdict, {reviewer: verdict})``; the statistics are :mod:`kvres_core.review.scoring`'s
 (consensus and per-reviewer tables, Cohen's kappa per pair, Fleiss' kappa overall with
 confidence intervals, the disagreements to adjudicate). Poses without a data-set tag count
 under the dataset's name.
@@ -26,7 +26,7 @@ from sqlalchemy.orm import Session
 from app.models import Adjudication, Dataset, Detection, Pose, User
 from app.services.audit import sees_all
 from app.services.judgement import pair_states, pair_verdicts
-from kvres_core.scoring import (
+from kvres_core.review.scoring import (
     KappaResult,
     ScoreRecord,
     ScoreTable,

@@ -7,7 +7,7 @@ user (each a link to the queue with that filter).
 
 Every figure is an aggregate query per pair: counts and means in SQL, the median and p95
 by ``percentile_cont`` on PostgreSQL and by the ordered row at the percentile's rank on other
-databases (linear interpolation, as :func:`kvres_core.residuals.summarize`). The review
+databases (linear interpolation, as :func:`kvres_core.geometry.residuals.summarize`). The review
 counts apply the queue's rule (:mod:`app.services.detections`) to one streamed query of the
 candidates; only the boundary test of a rejected detection reads its ``metrics`` in Python.
 """
@@ -101,15 +101,15 @@ def _quantiles(session: Session, values: Select[Any], n: int) -> tuple[float, fl
 def residual_summary(
     *, session: Session, dataset_id: int, model_set_id: int, spec_mm: float
 ) -> dict[str, Any]:
-    """:func:`kvres_core.residuals.summarize` of a pair's residuals, computed in SQL."""
+    """:func:`kvres_core.geometry.residuals.summarize` of a pair's residuals, computed in SQL."""
     return summarize_values(
         session=session, values=_pair_residuals(dataset_id, model_set_id), spec_mm=spec_mm
     )
 
 
 def summarize_values(*, session: Session, values: Select[Any], spec_mm: float) -> dict[str, Any]:
-    """:func:`kvres_core.residuals.summarize` of the lengths ``values`` selects (one column,
-    NULL left out), in SQL; None where it would give NaN."""
+    """:func:`kvres_core.geometry.residuals.summarize` of the lengths ``values`` selects (one
+    column, NULL left out), in SQL; None where it would give NaN."""
     sub = values.subquery()
     x = sub.c[0]
     n, mean, square, over = session.execute(

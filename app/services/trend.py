@@ -25,7 +25,7 @@ from app.models import CameraModelSet, Dataset, Detection, Pose, Residual, Rig, 
 from app.services.consensus import visible_consensus
 from app.services.judgement import judged_by
 from app.services.summary import summarize_values
-from kvres_core.residuals import DEFAULT_SPEC_MM
+from kvres_core.geometry.residuals import DEFAULT_SPEC_MM
 
 __all__ = ["DEFAULT_MAX_POINTS", "TrendFilter", "residual_trend"]
 

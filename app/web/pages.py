@@ -20,7 +20,7 @@ from app.api.deps import SessionDep, optional_user
 from app.core.security import session_csrf_token
 from app.services.catalog import list_datasets, list_model_sets, list_rigs
 from kvres_core import __version__
-from kvres_core.metrics import METRIC_NAMES
+from kvres_core.detection.metrics import METRIC_NAMES
 
 __all__ = ["STATIC_DIR", "TEMPLATES_DIR", "add_pages", "router", "safe_next", "templates"]
 

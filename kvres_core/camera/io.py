@@ -32,7 +32,7 @@ from kvres_core.camera.cahv import CAHV
 from kvres_core.camera.cahvor import CAHVOR
 from kvres_core.camera.cahvore import CAHVORE, MTYPES
 from kvres_core.errors import CameraModelError, KVResError
-from kvres_core.pds import LabelSource, label_text, load_label
+from kvres_core.io.pds import LabelSource, label_text, load_label
 
 __all__ = ["format_model", "from_pds_label", "parse_model", "read_model", "write_model"]
 
@@ -396,7 +396,7 @@ def from_pds_label(label: LabelSource) -> CAHV | CAHVOR | CAHVORE:
     ----------
     label : path-like, str or pvl module
         A detached label, a product with an attached label, the label text, or a label
-        already parsed by :func:`kvres_core.pds.load_label`.
+        already parsed by :func:`kvres_core.io.pds.load_label`.
 
     Returns
     -------

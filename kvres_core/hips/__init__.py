@@ -22,7 +22,7 @@ matrix come from the Jacobian at the solution; a parameter the data do not const
 near-null direction of the column-scaled Jacobian) is named in a warning.
 
 :func:`refit_camera_models` returns a :class:`RefitResult` (``ok``/``reason``, the new
-:class:`~kvres_core.dataset.ModelSet` at full and half resolution, provenance, per-camera
+:class:`~kvres_core.io.dataset.ModelSet` at full and half resolution, provenance, per-camera
 fits) and :func:`save_model_set` writes it as JPL text files. :func:`designate_target` is how
 HIPS commands the arm: a pixel in each image, through a model set, gives the 3D target.
 :func:`held_out_refit` refits on the earlier part of a mission and judges on the later part

@@ -9,16 +9,11 @@ from typing import Any
 import numpy as np
 
 from kvres_core.camera.params import Subset
-from kvres_core.compare import (
-    Correspondences,
-    Split,
-    default_sol_max,
-    evaluate_model_set,
-    time_split,
-)
-from kvres_core.dataset import ModelSet
+from kvres_core.geometry.residuals import DEFAULT_SPEC_MM
+from kvres_core.hips.compare import evaluate_model_set
+from kvres_core.hips.correspondences import Correspondences, Split, default_sol_max, time_split
 from kvres_core.hips.pair import RefitResult, refit_camera_models
-from kvres_core.residuals import DEFAULT_SPEC_MM
+from kvres_core.io.dataset import ModelSet
 
 __all__ = ["HeldOutRefit", "held_out_refit", "mission_refit"]
 
@@ -53,7 +48,7 @@ def held_out_refit(
     """Refit on the training rows, report the residual of the test rows before and after.
 
     By default the split is in time: training poses up to the sol at or below which
-    ``sol_fraction`` of the poses lie (:func:`~kvres_core.compare.default_sol_max`), test
+    ``sol_fraction`` of the poses lie (:func:`~kvres_core.hips.compare.default_sol_max`), test
     poses after it. ``refit_options`` go to :func:`refit_camera_models`.
     """
     if split is None:
@@ -112,7 +107,7 @@ def mission_refit(
     ----------
     data : Correspondences
         The accepted detections of the primary model set
-        (:func:`~kvres_core.compare.correspondences_from_results`), never the truth.
+        (:func:`~kvres_core.hips.compare.correspondences_from_results`), never the truth.
     start : ModelSet
         The primary model set.
     sol_max : int, optional

@@ -14,11 +14,12 @@ import numpy.typing as npt
 
 from kvres_core.camera import write_model
 from kvres_core.camera.params import Subset
-from kvres_core.compare import Correspondences, evaluate_model_set
-from kvres_core.dataset import ModelSet
+from kvres_core.geometry.residuals import DEFAULT_SPEC_MM
+from kvres_core.geometry.stereo import Triangulation, triangulate
+from kvres_core.hips.compare import evaluate_model_set
+from kvres_core.hips.correspondences import Correspondences
 from kvres_core.hips.fit import CameraFit, Jacobian, Loss, fit_camera
-from kvres_core.residuals import DEFAULT_SPEC_MM
-from kvres_core.stereo import Triangulation, triangulate
+from kvres_core.io.dataset import ModelSet
 
 __all__ = ["RefitResult", "designate_target", "refit_camera_models", "save_model_set"]
 
@@ -40,7 +41,7 @@ class RefitResult:
         Starting set, subset, fixed names, weights, loss, data window, job, date.
     before, after : dict
         Kinematic-vision residual statistics on the fitting data with the starting and the
-        new model set (:meth:`kvres_core.compare.Evaluation.summary`); ``after`` is empty
+        new model set (:meth:`kvres_core.hips.compare.Evaluation.summary`); ``after`` is empty
         when not ok.
     warnings : tuple of str
     """

@@ -13,8 +13,8 @@ gives a :class:`PoseResult` with ``ok=False`` and a ``reason``; the rest of a ba
 :func:`process_dataset` runs every pose of a dataset through a
 :class:`concurrent.futures.Executor` (a process pool by default): each pose is independent and
 its inputs are picklable. Once every pose is in, :func:`judge_dataset` measures each stereo
-pair's departure from the epipolar field of the others (:mod:`kvres_core.epipolar`) and applies
-the rule's thresholds on it: a pose processed alone has only the per-detection verdict.
+pair's departure from the epipolar field of the others (:mod:`kvres_core.geometry.epipolar`) and
+applies the rule's thresholds on it: a pose processed alone has only the per-detection verdict.
 
 The automatic verdict uses the shipped rule ``kvres_core/data/acceptance/mbcp-v1.json``
 (:func:`default_rule`) unless another is given; ``benchmarks/fit_acceptance.py`` fits it.

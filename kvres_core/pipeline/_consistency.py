@@ -2,7 +2,7 @@
 
 :func:`process_pose` judges one pose by the per-detection part of the acceptance rule. Once
 every pose of a dataset is in, :func:`judge_dataset` measures how far each stereo pair departs
-from the epipolar field of the other poses (:mod:`kvres_core.epipolar`, one field per
+from the epipolar field of the other poses (:mod:`kvres_core.geometry.epipolar`, one field per
 resolution, since each resolution has its own camera models), stores it in the pair's and
 both cameras' metrics, and applies the rule's thresholds on it.
 """
@@ -15,14 +15,14 @@ from dataclasses import replace
 
 import numpy as np
 
-from kvres_core.acceptance import AcceptanceRule
-from kvres_core.dataset import ModelSet
-from kvres_core.epipolar import (
+from kvres_core.detection.acceptance import AcceptanceRule
+from kvres_core.geometry.epipolar import (
     DEFAULT_MIN_PAIRS,
     DEFAULT_NOISE_PX,
     DEFAULT_WINDOW,
     epipolar_departures,
 )
+from kvres_core.io.dataset import ModelSet
 from kvres_core.pipeline._types import CameraResult, FiducialResult, PoseResult
 
 __all__ = ["judge_dataset"]
@@ -57,10 +57,10 @@ def judge_dataset(
     model_set : ModelSet
         The model set they were processed with.
     rule : AcceptanceRule
-        The full rule; its thresholds on :data:`kvres_core.acceptance.BATCH_METRICS` are
+        The full rule; its thresholds on :data:`kvres_core.detection.acceptance.BATCH_METRICS` are
         applied here to the detections that passed the rest.
     window, min_pairs, noise_px
-        As for :func:`kvres_core.epipolar.field_departures`.
+        As for :func:`kvres_core.geometry.epipolar.field_departures`.
 
     Returns
     -------

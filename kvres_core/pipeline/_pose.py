@@ -15,18 +15,22 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from kvres_core.acceptance import AcceptanceRule, rule_from_dict
-from kvres_core.arm import ArmModel, forward_kinematics
+from kvres_core.arm.kinematics import ArmModel, forward_kinematics
 from kvres_core.camera import CameraModel
-from kvres_core.dataset import Measurement, ModelSet, Pose
-from kvres_core.dataset import read_image as read_png
-from kvres_core.detect import Detection, detect_fiducial
+from kvres_core.detection.acceptance import AcceptanceRule, rule_from_dict
+from kvres_core.detection.detector import Detection, detect_fiducial
+from kvres_core.detection.fiducials import Fiducial
+from kvres_core.detection.metrics import DetectionMetrics, detection_metrics
+from kvres_core.detection.plate_normal import measure_plate_normal
+from kvres_core.detection.template import Template, build_template
 from kvres_core.errors import ConfigurationError, KVResError
-from kvres_core.fiducials import Fiducial
-from kvres_core.metrics import DetectionMetrics, detection_metrics
-from kvres_core.orientation import normal_residual
-from kvres_core.pds import read_image as read_pds
-from kvres_core.pds4 import read_pds4_image
+from kvres_core.geometry.orientation import normal_residual
+from kvres_core.geometry.residuals import DEFAULT_SPEC_MM, kinematic_vision_residual
+from kvres_core.geometry.stereo import triangulate
+from kvres_core.io.dataset import Measurement, ModelSet, Pose
+from kvres_core.io.dataset import read_image as read_png
+from kvres_core.io.pds import read_image as read_pds
+from kvres_core.io.pds4 import read_pds4_image
 from kvres_core.pipeline._types import (
     CAMERAS,
     Camera,
@@ -35,10 +39,6 @@ from kvres_core.pipeline._types import (
     FiducialResult,
     PoseResult,
 )
-from kvres_core.plate_normal import measure_plate_normal
-from kvres_core.residuals import DEFAULT_SPEC_MM, kinematic_vision_residual
-from kvres_core.stereo import triangulate
-from kvres_core.template import Template, build_template
 from kvres_core.transforms import apply_transform
 
 __all__ = ["DEFAULT_RULE_NAME", "ImageLoader", "default_rule", "load_image", "process_pose"]
@@ -243,8 +243,8 @@ def process_pose(
         Reads an image; its KVResError, OSError or ValueError fails the pose.
     rule : AcceptanceRule, optional
         The automatic acceptance rule; default :func:`default_rule`. A pose alone is judged by
-        its :meth:`~kvres_core.acceptance.AcceptanceRule.per_detection` part: the thresholds
-        on the dataset's epipolar field are applied by :func:`process_dataset`.
+        its :meth:`~kvres_core.detection.acceptance.AcceptanceRule.per_detection` part: the
+        thresholds on the dataset's epipolar field are applied by :func:`process_dataset`.
     detect_options : DetectOptions, optional
     spec_mm : float
         Residuals longer than this are flagged (dataset.json ``spec_mm``).

@@ -9,10 +9,10 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
-from kvres_core.detect import Detection
-from kvres_core.metrics import DetectionMetrics
-from kvres_core.plate_normal import PlateNormal
-from kvres_core.template import Template
+from kvres_core.detection.detector import Detection
+from kvres_core.detection.metrics import DetectionMetrics
+from kvres_core.detection.plate_normal import PlateNormal
+from kvres_core.detection.template import Template
 
 __all__ = ["CAMERAS", "Camera", "CameraResult", "DetectOptions", "FiducialResult", "PoseResult"]
 
@@ -29,9 +29,10 @@ _NAN3 = np.full(3, np.nan)
 class DetectOptions:
     """Options of the template, the search and the triangulation (defaults: KVRes's).
 
-    ``window_px`` None picks :data:`kvres_core.detect.DEFAULT_WINDOW_PX` per resolution; the
-    others are passed to :func:`~kvres_core.template.build_template`,
-    :func:`~kvres_core.detect.detect_fiducial` and :func:`~kvres_core.stereo.triangulate`.
+    ``window_px`` None picks :data:`kvres_core.detection.detector.DEFAULT_WINDOW_PX` per resolution;
+    the others are passed to :func:`~kvres_core.detection.template.build_template`,
+    :func:`~kvres_core.detection.detector.detect_fiducial` and
+    :func:`~kvres_core.geometry.stereo.triangulate`.
     """
 
     window_px: int | None = None
@@ -112,7 +113,7 @@ class FiducialResult:
         :func:`~kvres_core.pipeline.process_dataset`; NaN for a pose processed alone).
     residual_m : (3,) ndarray
         ``vision - kinematic``, rover frame (KVRes residual, eq. 1 of
-        :mod:`kvres_core.residuals`).
+        :mod:`kvres_core.geometry.residuals`).
     residual_mm : float
     image_residual_left_px, image_residual_right_px : (2,) ndarray
         Position minus projection of the kinematic point.
@@ -120,12 +121,12 @@ class FiducialResult:
         ``residual_mm > spec_mm``.
     plate_normal : PlateNormal, optional
         The face normal measured from the rings in both images
-        (:func:`kvres_core.plate_normal.measure_plate_normal`); None when a position came from
-        measurements.csv or ``DetectOptions.measure_normal`` is off.
+        (:func:`kvres_core.detection.plate_normal.measure_plate_normal`); None when a position came
+        from measurements.csv or ``DetectOptions.measure_normal`` is off.
     orientation_rad, orientation_azimuth_rad, orientation_elevation_rad : float
         The orientation residual: the angle between the measured and the kinematic normal,
-        and its azimuth and elevation parts (:func:`kvres_core.orientation.normal_residual`);
-        NaN without a measured normal.
+        and its azimuth and elevation parts
+        (:func:`kvres_core.geometry.orientation.normal_residual`); NaN without a measured normal.
     """
 
     fiducial: str

@@ -22,11 +22,11 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from kvres_core.arm import arm_to_dict
+from kvres_core.arm.kinematics import arm_to_dict
 from kvres_core.camera import CameraModel, half_resolution
-from kvres_core.dataset import DatasetMeta, ModelSet, Pose, write_dataset
+from kvres_core.detection.fiducials import fiducial_to_json
 from kvres_core.errors import ConfigurationError, DatasetError
-from kvres_core.fiducials import fiducial_to_json
+from kvres_core.io.dataset import DatasetMeta, ModelSet, Pose, write_dataset
 from kvres_core.sim.background import Site
 from kvres_core.sim.effects import Effect, effect_to_dict, parse_effect
 from kvres_core.sim.imaging import Exposure, Sensor, blur, downsample_2x2, expose, quantise
@@ -78,7 +78,7 @@ def write_frame(path: str | Path, image: npt.NDArray[np.uint8] | npt.NDArray[np.
 
     The Sub filter and Huffman-only coding: on noisy 12-bit frames about 1.8 times faster to
     encode than zlib level 1 with adaptive filters, for a similar size. The bytes depend only
-    on the pixels. Read back with :func:`kvres_core.dataset.read_image`.
+    on the pixels. Read back with :func:`kvres_core.io.dataset.read_image`.
     """
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)

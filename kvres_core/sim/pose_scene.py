@@ -16,9 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from kvres_core.arm import forward_kinematics
+from kvres_core.arm.kinematics import forward_kinematics
 from kvres_core.camera import CameraModel
-from kvres_core.fiducials import plane_basis
+from kvres_core.detection.fiducials import plane_basis
 from kvres_core.sim.scene import Cylinder, Plate, Primitive, Sphere
 from kvres_core.sim.world import Rig, TrueWorld
 

@@ -25,7 +25,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.optimize import least_squares
 
-from kvres_core.arm import forward_kinematics
+from kvres_core.arm.kinematics import forward_kinematics
 from kvres_core.camera import CameraModel
 from kvres_core.sim.background import mer_rover_parts
 from kvres_core.sim.world import Rig

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from kvres_core.fiducials import Fiducial
+from kvres_core.detection.fiducials import Fiducial
 
 __all__ = [
     "Box",

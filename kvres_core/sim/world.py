@@ -20,10 +20,10 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from kvres_core.arm import ArmModel, Pose, apply_arm_changes, mer_arm
+from kvres_core.arm.kinematics import ArmModel, Pose, apply_arm_changes, mer_arm
 from kvres_core.camera import CAHV, CAHVOR, CAHVORE, CameraModel, rotate_model, translate_model
+from kvres_core.detection.fiducials import Fiducial, mbcp, triad
 from kvres_core.errors import ConfigurationError
-from kvres_core.fiducials import Fiducial, mbcp, triad
 from kvres_core.sim.effects import Effect, effects_at
 
 __all__ = [

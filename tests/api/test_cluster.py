@@ -20,10 +20,10 @@ from app.main import create_app
 from app.models import Job, Rig
 from app.services.jobs import create_job
 from app.services.pipeline import process_pose
-from kvres_core.arm import arm_to_dict, mer_arm
+from kvres_core.arm.kinematics import arm_to_dict, mer_arm
 from kvres_core.camera import format_model
-from kvres_core.dataset import read_image, write_image
-from kvres_core.fiducials import fiducial_to_json, mbcp
+from kvres_core.detection.fiducials import fiducial_to_json, mbcp
+from kvres_core.io.dataset import read_image, write_image
 from tests.api.conftest import make_settings
 from tests.api.test_self_healing import KINDS
 from tests.factories import hazcam_pair

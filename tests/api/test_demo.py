@@ -7,7 +7,7 @@ from fastapi.testclient import TestClient
 from app.core.config import Settings
 from app.demo import DEMO_ACCOUNTS, DEMO_REFITS, follow_up, seed_demo
 from app.main import create_app
-from kvres_core.dataset import read_dataset
+from kvres_core.io.dataset import read_dataset
 from tests.factories import login, wait_for_job
 
 

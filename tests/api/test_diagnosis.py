@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from kvres_core.dataset import DatasetMeta, Measurement, ModelSet, write_dataset
-from kvres_core.dataset import Pose as CorePose
+from kvres_core.io.dataset import DatasetMeta, Measurement, ModelSet, write_dataset
+from kvres_core.io.dataset import Pose as CorePose
 from kvres_core.sim import mer_rig
 from tests.diagnose_scenes import make_scene
 from tests.factories import ingest, login, make_user, wait_for_job

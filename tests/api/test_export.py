@@ -9,7 +9,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app.core.config import Settings
-from kvres_core.dataset import read_dataset
+from kvres_core.io.dataset import read_dataset
 from tests.api.conftest import make_settings
 from tests.factories import ingest, login, make_user, wait_for_job, write_v1_dataset
 

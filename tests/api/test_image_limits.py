@@ -14,7 +14,7 @@ from sqlalchemy import update
 from app.main import create_app
 from app.models import Pose
 from app.services.images import ImageTooLargeError, display_png
-from kvres_core.dataset import write_image
+from kvres_core.io.dataset import write_image
 from tests.api.conftest import make_settings
 from tests.conftest import require_reference
 from tests.factories import ingest, login, make_user, sessions, write_v1_dataset

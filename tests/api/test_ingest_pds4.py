@@ -19,8 +19,8 @@ from sqlalchemy import select
 from app.cli import main
 from app.core.config import Settings, get_settings
 from app.models import CameraModelSet, Dataset, Pose
-from kvres_core.arm import mer_arm
-from kvres_core.arm_model import write_arm
+from kvres_core.arm.kinematics import mer_arm
+from kvres_core.arm.model import write_arm
 from tests.factories import ingest, login, make_user, sessions, wait_for_job
 from tests.pds4_products import write_product
 

@@ -197,9 +197,9 @@ def test_detect_adapter_saves_the_fine_score_maps_beside_the_coarse(tmp_path: Pa
 
     from app.services.detections import fine_score_map_path
     from app.services.pipeline import process_pose
-    from kvres_core.arm import arm_to_dict, mer_arm
+    from kvres_core.arm.kinematics import arm_to_dict, mer_arm
     from kvres_core.camera import format_model
-    from kvres_core.fiducials import fiducial_to_json, mbcp
+    from kvres_core.detection.fiducials import fiducial_to_json, mbcp
     from tests.factories import _IN_VIEW_JOINTS, hazcam_pair, write_browser_dataset
 
     root = write_browser_dataset(tmp_path / "ds")

@@ -11,11 +11,11 @@ from sqlalchemy import select
 from app.models import CameraModelSet, Dataset, Detection, Pose
 from app.services.consistency import judge_epipolar
 from app.services.pipeline import process_pose
-from kvres_core.arm import arm_to_dict, fiducial_in_rover, mer_arm
+from kvres_core.arm.kinematics import arm_to_dict, fiducial_in_rover, mer_arm
 from kvres_core.camera import format_model
-from kvres_core.dataset import DatasetMeta, Measurement, ModelSet, write_dataset
-from kvres_core.dataset import Pose as CorePose
-from kvres_core.fiducials import fiducial_to_json, mbcp
+from kvres_core.detection.fiducials import fiducial_to_json, mbcp
+from kvres_core.io.dataset import DatasetMeta, Measurement, ModelSet, write_dataset
+from kvres_core.io.dataset import Pose as CorePose
 from kvres_core.pipeline import default_rule
 from tests.factories import hazcam_pair, ingest, login, make_user, wait_for_job
 

@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from kvres_core.arm import fiducial_in_rover
+from kvres_core.arm.kinematics import fiducial_in_rover
 from kvres_core.camera import parse_model, rotate_model
-from kvres_core.dataset import (
+from kvres_core.io.dataset import (
     DatasetMeta,
     Measurement,
     ModelSet,

@@ -22,7 +22,7 @@ from app.services.detections import (
     shipped_rule,
 )
 from app.services.summary import dashboard_summary
-from kvres_core.residuals import summarize
+from kvres_core.geometry.residuals import summarize
 from tests.bulk_rows import bulk_dataset
 from tests.factories import login, make_user, sessions
 

@@ -19,7 +19,7 @@ from kvres_core.camera import (
     write_model,
 )
 from kvres_core.errors import CameraModelError
-from kvres_core.pds import load_label
+from kvres_core.io.pds import load_label
 
 from .vectors import load_vectors, model_of
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from kvres_core.camera import CAHVORE, half_resolution
-from kvres_core.dataset import read_dataset, read_image
 from kvres_core.errors import ConfigurationError
+from kvres_core.io.dataset import read_dataset, read_image
 from kvres_core.sim import NuisanceRates, simulate
 from kvres_core.sim.world import mer_rig
 

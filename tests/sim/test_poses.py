@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from kvres_core.arm import forward_kinematics
+from kvres_core.arm.kinematics import forward_kinematics
 from kvres_core.sim import lab_rig
 from kvres_core.sim.poses import lab_poses
 

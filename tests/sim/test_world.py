@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from kvres_core.arm import fiducial_in_rover, forward_kinematics, gravity_torques
+from kvres_core.arm.kinematics import fiducial_in_rover, forward_kinematics, gravity_torques
 from kvres_core.errors import ConfigurationError
 from kvres_core.sim import mer_rig, parse_effect, true_world
 from kvres_core.sim.world import camera_pair_midpoint

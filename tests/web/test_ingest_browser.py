@@ -5,8 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from kvres_core.arm import mer_arm
-from kvres_core.arm_model import write_arm
+from kvres_core.arm.kinematics import mer_arm
+from kvres_core.arm.model import write_arm
 from tests.pds4_products import write_product
 from tests.web.conftest import LiveServer, log_in
 

@@ -12,7 +12,7 @@ from sqlalchemy import create_engine, delete, select
 from sqlalchemy.orm import Session
 
 from app.models import ArmModel, Dataset, Detection, Orientation, Pose
-from kvres_core.arm import arm_from_dict, forward_kinematics
+from kvres_core.arm.kinematics import arm_from_dict, forward_kinematics
 from kvres_core.transforms import matrix_from_rotvec
 from tests.web.conftest import LiveServer, log_in
 
