@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
 SHARED ?= ../shared
 
-.PHONY: demo inspect test lint typecheck browser postgres unit clean
+.PHONY: demo inspect test lint typecheck architecture browser postgres unit clean
 
 # The API tests that run a second time against PostgreSQL (a throw-away server, tests/pg_server.py).
 PG_TESTS := $(addsuffix .py,$(addprefix tests/api/test_,database datasets detections export jobs \
@@ -39,6 +39,11 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(BIN)/mypy
 
+# The import contracts in pyproject.toml: kvres_core never imports app, no science module imports
+# the simulator, the subsystems stay in their layers.
+architecture: $(STAMP)
+	$(BIN)/lint-imports
+
 unit: $(STAMP)
 	$(BIN)/pytest
 	KVRES_TEST_DATABASE=postgresql $(BIN)/pytest -q $(PG_TESTS)
@@ -54,7 +59,7 @@ postgres:
 	  [ "$$(id -u)" = 0 ] && apt-get update -qq && \
 	  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq postgresql >/dev/null; } || true
 
-test: lint typecheck browser postgres unit
+test: lint typecheck architecture browser postgres unit
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache

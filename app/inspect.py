@@ -18,9 +18,10 @@ from typing import TextIO
 import numpy as np
 
 from kvres_core.arm.kinematics import fiducial_in_rover, mer_arm
-from kvres_core.camera import CAHVORE, CameraModel, from_pds_label
+from kvres_core.camera import CAHVORE, CameraModel
 from kvres_core.errors import KVResError
 from kvres_core.io.articulation import ArmState, read_articulation
+from kvres_core.io.camera_label import from_pds_label
 from kvres_core.io.pds import load_label, read_image
 from kvres_core.io.pds4 import read_pds4_image, read_pds4_label
 

@@ -32,10 +32,11 @@ from app.services.ingest_pds4 import arm_entry, pds4_files, read_pds4_folder
 from app.services.model_sets import content_digest, store_model_set
 from kvres_core.arm.kinematics import arm_to_dict, mer_arm
 from kvres_core.camera import CameraModel as CoreCameraModel
-from kvres_core.camera import format_model, from_pds_label, half_resolution
+from kvres_core.camera import format_model, half_resolution
 from kvres_core.detection.fiducials import fiducial_to_json, mbcp
 from kvres_core.errors import DatasetError, KVResError
 from kvres_core.io.articulation import read_articulation
+from kvres_core.io.camera_label import from_pds_label
 from kvres_core.io.dataset import Dataset as CoreDataset
 from kvres_core.io.dataset import read_dataset
 from kvres_core.io.pds import load_label

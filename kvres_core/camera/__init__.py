@@ -19,7 +19,7 @@ from kvres_core.camera.cahv import CAHV
 from kvres_core.camera.cahvor import CAHVOR
 from kvres_core.camera.cahvore import CAHVORE
 from kvres_core.camera.geometry import half_resolution, rotate_model, scale_model, translate_model
-from kvres_core.camera.io import format_model, from_pds_label, parse_model, read_model, write_model
+from kvres_core.camera.io import format_model, parse_model, read_model, write_model
 from kvres_core.camera.params import CameraParametrisation
 
 CameraModel: TypeAlias = CAHV | CAHVOR | CAHVORE
@@ -33,7 +33,6 @@ __all__ = [
     "CameraParametrisation",
     "Internal",
     "format_model",
-    "from_pds_label",
     "half_resolution",
     "parse_model",
     "read_model",

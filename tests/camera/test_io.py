@@ -13,12 +13,12 @@ from kvres_core.camera import (
     CAHVOR,
     CAHVORE,
     format_model,
-    from_pds_label,
     parse_model,
     read_model,
     write_model,
 )
 from kvres_core.errors import CameraModelError
+from kvres_core.io.camera_label import from_pds_label
 from kvres_core.io.pds import load_label
 
 from .vectors import load_vectors, model_of

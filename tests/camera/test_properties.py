@@ -229,7 +229,7 @@ def test_public_api_is_exported() -> None:
     assert sorted(camera.__all__) == sorted(
         [
             "CAHV", "CAHVOR", "CAHVORE", "CameraModel", "CameraParametrisation", "Internal",
-            "format_model", "from_pds_label", "half_resolution", "parse_model", "read_model",
+            "format_model", "half_resolution", "parse_model", "read_model",
             "rotate_model", "scale_model", "translate_model", "write_model",
         ]
     )  # fmt: skip
