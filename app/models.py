@@ -14,7 +14,7 @@
 Per-pose writes are idempotent through unique constraints (a pose key per dataset; one
 detection per pose, model set and fiducial; one current review per reviewer and detection),
 so a job resumed after a restart writes nothing twice. The schema changes only through the
-migrations in ``migrations/``.
+migrations in ``app/migrations/``.
 """
 
 from __future__ import annotations

@@ -9,7 +9,8 @@ median and 90th percentile of the time from the key press to the next pose shown
 and overlays on screen: ``data-state="ready"``) and the server time of the verdict request.
 
 ``--baseline REV`` runs the same presses with the review script of git revision ``REV``
-(served in place of ``static/js/review.js``) as a second user's session; that script has no
+(served in place of ``app/web/static/js/review.js``; ``static/js/review.js`` in revisions
+before the static files moved into the package) as a second user's session; that script has no
 loading state, so its "shown" is when it switches the page to the next detection, images
 loaded or not. The ratio column is this version over the baseline. The verdicts are real:
 use a demo data folder.
@@ -94,6 +95,17 @@ def _row(name: str, values: list[float], base: list[float] | None) -> str:
     return f"{name:<34}{med:>10.0f}{p90:>10.0f}{ratio:>8}"
 
 
+def _script_at(revision: str) -> str:
+    """The review script of git ``revision``, at its path then or (older revisions) before."""
+    for path in ("app/web/static/js/review.js", "static/js/review.js"):
+        shown = subprocess.run(
+            ["git", "show", f"{revision}:{path}"], capture_output=True, text=True, check=False
+        )
+        if shown.returncode == 0:
+            return shown.stdout
+    raise SystemExit(f"no review script at revision {revision!r}: {shown.stderr.strip()}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--url", default="http://127.0.0.1:8000")
@@ -111,12 +123,7 @@ def main() -> None:
         shown, server = _run(browser, args.url, args.user, args.password, args.poses, None, glance)
         base_shown = base_server = None
         if args.baseline:
-            old = subprocess.run(
-                ["git", "show", f"{args.baseline}:static/js/review.js"],
-                check=True,
-                capture_output=True,
-                text=True,
-            ).stdout
+            old = _script_at(args.baseline)
             base_shown, base_server = _run(
                 browser,
                 args.url,

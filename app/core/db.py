@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +30,8 @@ __all__ = [
     "upsert",
 ]
 
-MIGRATIONS_DIR = Path(__file__).resolve().parents[2] / "migrations"
+#: The Alembic scripts, shipped inside the package so that an installed KVRes can make its database.
+MIGRATIONS_DIR = Path(str(resources.files("app") / "migrations"))
 
 
 def _sqlite_pragmas(dbapi_connection: Any, _record: Any) -> None:
@@ -87,7 +89,11 @@ def session_scope(factory: sessionmaker[Session]) -> Iterator[Session]:
 
 
 def alembic_config(url: str) -> Config:
-    """The Alembic configuration of this repository, pointed at ``url``."""
+    """The Alembic configuration of the migrations in the package, pointed at ``url``.
+
+    Built here rather than read from an ``alembic.ini``, which an installed package does not
+    have; the repository's ``alembic.ini`` points at the same folder for the ``alembic`` command.
+    """
     config = Config()
     config.set_main_option("script_location", str(MIGRATIONS_DIR))
     config.set_main_option("sqlalchemy.url", url.replace("%", "%%"))

@@ -44,8 +44,8 @@ _HEADERS = {
     "X-Content-Type-Options": "nosniff",
 }
 
-# The API docs (Swagger UI, vendored under static/vendor) set style attributes from script:
-# their page alone may use inline styles; scripts still come only from this server.
+# The API docs (Swagger UI, vendored under app/web/static/vendor) set style attributes from
+# script: their page alone may use inline styles; scripts still come only from this server.
 _DOCS_PATHS = frozenset({"/docs", "/docs/oauth2-redirect"})
 _DOCS_POLICY = (
     "default-src 'self'; script-src 'self'; style-src 'self' 'unsafe-inline'; "

@@ -1,8 +1,9 @@
 """The API documentation page, served from the vendored Swagger UI (works offline).
 
-``/docs`` reads ``/openapi.json``; its script and style come from ``static/vendor/swagger-ui``
-and the page's own ``static/js/api_docs.js``, nothing inline and nothing from a CDN. There is
-no ReDoc page: ReDoc's bundle always fetches its logo from a CDN.
+``/docs`` reads ``/openapi.json``; its script and style come from the vendored
+``app/web/static/vendor/swagger-ui`` and the page's own ``app/web/static/js/api_docs.js``,
+nothing inline and nothing from a CDN. There is no ReDoc page: ReDoc's bundle always fetches
+its logo from a CDN.
 """
 
 from __future__ import annotations

@@ -7,6 +7,7 @@ A page asked for without a login redirects to ``/login?next=...``.
 from __future__ import annotations
 
 from collections.abc import Callable
+from importlib import resources
 from pathlib import Path
 from typing import Any
 from urllib.parse import quote, urlsplit
@@ -24,9 +25,10 @@ from kvres_core.detection.metrics import METRIC_NAMES
 
 __all__ = ["STATIC_DIR", "TEMPLATES_DIR", "add_pages", "router", "safe_next", "templates"]
 
-_ROOT = Path(__file__).resolve().parents[2]
-TEMPLATES_DIR = _ROOT / "templates"
-STATIC_DIR = _ROOT / "static"
+# Shipped inside the package (package-data), so an installed wheel serves them as a checkout does.
+_WEB = Path(str(resources.files("app.web")))
+TEMPLATES_DIR = _WEB / "templates"
+STATIC_DIR = _WEB / "static"
 
 templates = Jinja2Templates(directory=TEMPLATES_DIR)  # autoescape on for .html
 router = APIRouter(include_in_schema=False)
