@@ -92,7 +92,10 @@ def get_runner(request: Request) -> JobRunner:
     return runner
 
 
-SessionDep = Annotated[Session, Depends(get_session)]
+# scope="function": the commit runs when the handler returns, before the response is sent, so a
+# client that has the answer finds its writes (a login, a verdict) in its very next request, and
+# a failed commit is answered as an error rather than after a success was already sent.
+SessionDep = Annotated[Session, Depends(get_session, scope="function")]
 SettingsDep = Annotated[Settings, Depends(get_settings_dep)]
 RunnerDep = Annotated[JobRunner, Depends(get_runner)]
 

@@ -1,7 +1,9 @@
 from __future__ import annotations
 
 from fastapi.testclient import TestClient
+from starlette.types import Message, Receive, Scope, Send
 
+from app.core.config import Settings
 from app.core.security import CSRF_HEADER
 from tests.factories import PASSWORD, login, make_user
 
@@ -75,3 +77,37 @@ def test_session_cookie_is_signed(client: TestClient) -> None:
     client.cookies.clear()
     client.cookies.set("kvres_session", cookie[:-4] + "AAAA")
     assert client.get("/api/v1/users/me").status_code == 401
+
+
+def test_login_is_committed_before_its_response_is_sent(settings: Settings) -> None:
+    """A client that has the login's answer may send the next request at once: the login row
+    must be in the database by then, not written after the response went out."""
+    from sqlalchemy import func, select
+
+    from app.core.db import make_engine, session_scope
+    from app.main import create_app
+    from app.models import UserSession
+    from app.services.users import create_user
+
+    app = create_app(settings)
+    engine = make_engine(settings.resolved_database_url)
+    logins_at_answer: list[int] = []
+
+    async def probe(scope: Scope, receive: Receive, send: Send) -> None:
+        async def send_after_looking(message: Message) -> None:
+            if message["type"] == "http.response.start" and scope["path"] == "/api/v1/login":
+                with engine.connect() as connection:
+                    count = connection.scalar(select(func.count()).select_from(UserSession))
+                logins_at_answer.append(int(count or 0))
+            await send(message)
+
+        await app(scope, receive, send_after_looking)
+
+    try:
+        with TestClient(probe) as client:
+            with session_scope(app.state.sessions) as session:
+                create_user(session=session, username="ada", password=PASSWORD, role="reviewer")
+            login(client, "ada")
+    finally:
+        engine.dispose()
+    assert logins_at_answer == [1]
