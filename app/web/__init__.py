@@ -1,1 +1,1 @@
-"""The HTML pages: Jinja2 templates over the JSON API (``app/web/templates``, ``app/web/static``)."""
+"""The HTML pages: Jinja2 templates over the JSON API (``templates/`` and ``static/`` here)."""
