@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
 SHARED ?= ../shared
 
-.PHONY: demo inspect test lint typecheck browser postgres unit clean
+.PHONY: demo inspect test lint typecheck browser postgres unit wheel-test clean
 
 # The API tests that run a second time against PostgreSQL (a throw-away server, tests/pg_server.py).
 PG_TESTS := $(addsuffix .py,$(addprefix tests/api/test_,database datasets detections export jobs \
@@ -42,6 +42,12 @@ typecheck: $(STAMP)
 unit: $(STAMP)
 	$(BIN)/pytest
 	KVRES_TEST_DATABASE=postgresql $(BIN)/pytest -q $(PG_TESTS)
+
+# The wheel alone: built, installed into a fresh virtualenv in a temporary folder, migrated
+# (`kvres db upgrade`) and served (`kvres serve`), then asked for a page, a vendored static
+# file and the health check. `unit` runs it too, with every other test.
+wheel-test: $(STAMP)
+	$(BIN)/pytest -q tests/test_wheel.py
 
 # The browser tests drive Debian's chromium; as root on a fresh machine it is installed here.
 browser:
