@@ -6,7 +6,7 @@ import pytest
 from sqlalchemy import inspect, text
 from sqlalchemy.exc import IntegrityError
 
-from app.core.db import make_engine, make_session_factory, upgrade_database
+from app.core.db import MIGRATIONS_DIR, make_engine, make_session_factory, upgrade_database
 from app.models import Base, Pose
 
 
@@ -44,3 +44,14 @@ def test_models_and_migrations_do_not_drift(tmp_path: Path) -> None:
     url = f"sqlite:///{tmp_path / 'db.sqlite3'}"
     upgrade_database(url)
     command.check(alembic_config(url))  # raises when autogenerate would find a change
+
+
+def test_the_repositorys_alembic_ini_names_the_packaged_migrations() -> None:
+    """``alembic revision`` from the checkout writes where the package (and the wheel) reads."""
+    from alembic.config import Config
+    from alembic.script import ScriptDirectory
+
+    ini = Path(__file__).resolve().parents[2] / "alembic.ini"
+    scripts = ScriptDirectory.from_config(Config(str(ini)))
+    assert Path(scripts.dir).resolve() == MIGRATIONS_DIR.resolve()
+    assert MIGRATIONS_DIR.parent == Path(__file__).resolve().parents[2] / "app"
