@@ -5,7 +5,7 @@ from __future__ import annotations
 import datetime as dt
 from typing import Annotated, Any, Literal
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, RootModel
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, JsonValue, RootModel
 
 #: The largest id or count the database stores (a signed 64-bit integer).
 MAX_INT = 2**63 - 1
@@ -39,17 +39,20 @@ __all__ = [
     "LoginIn",
     "ModelSetDetailOut",
     "ModelSetOut",
+    "OpenApiResponses",
     "PasswordIn",
     "PoseOut",
     "ResidualOut",
     "ReviewEventOut",
     "ReviewIn",
     "ReviewOut",
+    "ReviewUndoOut",
     "RigOut",
     "SessionOut",
     "UserIn",
     "UserOut",
     "UserPatch",
+    "file_response",
 ]
 
 
@@ -74,8 +77,11 @@ class ErrorOrValidationOut(RootModel[ErrorOut | ValidationErrorOut]):
     """A 422: a request that does not match the schema, or a value the service refused."""
 
 
+#: Extra answers of an operation for the OpenAPI schema (FastAPI's ``responses``).
+OpenApiResponses = dict[int | str, dict[str, Any]]
+
 #: The error answers any API operation may give, for the OpenAPI schema.
-ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
+ERROR_RESPONSES: OpenApiResponses = {
     400: {"model": ErrorOut, "description": "a body that cannot be parsed"},
     401: {"model": ErrorOut, "description": "not logged in"},
     403: {"model": ErrorOut, "description": "no CSRF token, or not allowed"},
@@ -85,6 +91,14 @@ ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
     429: {"model": ErrorOut, "description": "too many attempts or jobs; see Retry-After"},
     503: {"model": ErrorOut, "description": "busy; see Retry-After"},
 }
+
+
+def file_response(description: str, *media_types: str) -> OpenApiResponses:
+    """The 200 answer of an operation that sends a file (of one of ``media_types``): bytes,
+    or for ``application/json`` a document of any shape."""
+    binary = {"schema": {"type": "string", "format": "binary"}}
+    content = {m: {} if m == "application/json" else binary for m in media_types}
+    return {200: {"description": description, "content": content}}
 
 
 class HealthOut(BaseModel):
@@ -240,6 +254,10 @@ class ReviewOut(_Orm):
     )
 
 
+class ReviewUndoOut(RootModel[ReviewOut | None]):
+    """The user's review as it was before the undone change (null: there was none)."""
+
+
 class ReviewEventOut(_Orm):
     id: int
     review_id: int
@@ -340,10 +358,12 @@ class JobOut(_Orm):
     id: int
     kind: str
     status: str
-    params: dict[str, Any]
+    params: dict[str, JsonValue] = Field(description="the kind's parameters (app.jobs.params)")
     progress_done: int
     progress_total: int
-    result: dict[str, Any] | None
+    result: dict[str, JsonValue] | None = Field(
+        description="the kind's result (app.jobs.results), once it finished"
+    )
     error: str | None
     attempts: int
     failure_count: int = Field(description="items that failed (a job may succeed with some)")

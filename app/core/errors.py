@@ -51,6 +51,7 @@ ERRORS: dict[str, ErrorSpec] = {
     "bad_filter": ErrorSpec(422, "filter {field} {rule}, got {value!r}"),
     "bad_folder": ErrorSpec(422, "{path!r} is not a folder"),
     "bad_job_kind": ErrorSpec(422, "job kind {kind!r} is unknown, expected one of {kinds}"),
+    "bad_job_params": ErrorSpec(422, "{kind} job parameter {field}: {reason}"),
     "model_set_not_in_dataset": ErrorSpec(
         422, "model set {model_set_id} does not belong to dataset {dataset_id}"
     ),

@@ -28,11 +28,13 @@ from concurrent.futures import FIRST_COMPLETED, BrokenExecutor, Executor, Future
 from dataclasses import dataclass
 from typing import Any
 
+from pydantic import JsonValue
 from sqlalchemy import delete, func, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.core.db import session_scope, upsert
 from app.jobs.base import JobContext, JobKind
+from app.jobs.results import check_job_result
 from app.models import Job, JobFailure, JobLog, utcnow
 
 __all__ = ["JobRunner", "RunnerState", "add_log"]
@@ -231,7 +233,7 @@ class JobRunner:
         *,
         status: str,
         error: str | None = None,
-        result: dict[str, Any] | None = None,
+        result: dict[str, JsonValue] | None = None,
     ) -> None:
         with session_scope(self._sessions) as session:
             job = session.get_one(Job, job_id)
@@ -313,7 +315,7 @@ class JobRunner:
 
         with session_scope(self._sessions) as session:
             job = session.get_one(Job, job_id)
-            result = kind.finish(session, job, self._context)
+            result = check_job_result(kind.name, kind.finish(session, job, self._context))
         if failures:
             error = f"{len(failures)} of {plan.total} items failed; first: {failures[0]}"
             every = len(failures) >= len(plan.items)

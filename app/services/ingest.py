@@ -19,6 +19,7 @@ from sqlalchemy.orm import Session
 
 from app.core.db import upsert
 from app.jobs.base import JobContext, Plan, StoreOutcome
+from app.jobs.params import IngestParams, job_params
 from app.models import (
     ArmModel,
     CameraModelSet,
@@ -411,13 +412,14 @@ def plan_ingest(session: Session, job: Job, context: JobContext) -> Plan:
     """One item, the folder; none when a previous attempt already stored it."""
     if job.result and "dataset_id" in job.result:
         return Plan(items=[], total=1, done=1)
+    params = job_params(job, IngestParams)
     item = {
-        "path": job.params["path"],
-        "name": job.params.get("name"),
-        "arm": job.params.get("arm"),
+        "path": params.path,
+        "name": params.name,
+        "arm": params.arm,
         "max_image_pixels": context.max_image_pixels,
     }
-    return Plan(items=[item], total=1, log=[f"reading {job.params['path']}"])
+    return Plan(items=[item], total=1, log=[f"reading {params.path}"])
 
 
 def store_ingest(

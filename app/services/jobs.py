@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import Any
+from collections.abc import Mapping, Sequence
 
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from app.core.errors import AppError
+from app.jobs.params import JOB_PARAMS, JobParams, check_job_params
 from app.models import Job, JobFailure, JobLog, User, utcnow
 
 __all__ = [
@@ -46,14 +46,25 @@ def create_job(
     *,
     session: Session,
     kind: str,
-    params: dict[str, Any],
+    params: Mapping[str, object] | JobParams,
     user: User | None,
     kinds: Sequence[str],
 ) -> Job:
-    """Queue a job of ``kind`` (one of ``kinds``) with JSON ``params``."""
+    """Queue a job of ``kind`` (one of ``kinds``) with ``params``.
+
+    The parameters of a kind of :data:`~app.jobs.params.JOB_PARAMS` are checked against its
+    model (a 422 names the wrong field) and stored with the keys given; another kind's (a
+    test's) are stored as they are.
+    """
     if kind not in kinds:
         raise AppError("bad_job_kind", kind=kind, kinds=", ".join(sorted(kinds)))
-    job = Job(kind=kind, params=params, created_by_id=None if user is None else user.id)
+    if kind in JOB_PARAMS:
+        stored = check_job_params(kind, params).model_dump(mode="json", exclude_unset=True)
+    elif isinstance(params, JobParams):
+        stored = params.model_dump(mode="json", exclude_unset=True)
+    else:
+        stored = dict(params)
+    job = Job(kind=kind, params=stored, created_by_id=None if user is None else user.id)
     session.add(job)
     session.flush()
     session.add(JobLog(job_id=job.id, message=f"queued {kind} job"))

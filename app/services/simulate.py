@@ -15,6 +15,7 @@ from typing import Any
 from sqlalchemy.orm import Session
 
 from app.jobs.base import JobContext, Plan, StoreOutcome
+from app.jobs.params import SimulateParams, job_params
 from app.models import Job
 from app.services.jobs import create_job
 
@@ -27,10 +28,14 @@ def _queued(job: Job) -> dict[str, int]:
 
 def plan_simulate(session: Session, job: Job, context: JobContext) -> Plan:
     """One item per mission not yet rendered and queued for ingest."""
-    missions = list(job.params["missions"])
+    params = job_params(job, SimulateParams)
+    missions = [m.model_dump() for m in params.missions]
     queued = _queued(job)
-    scale = float(job.params.get("nuisance_scale", 1.0))
-    items = [{**m, "nuisance_scale": scale} for m in missions if m["folder"] not in queued]
+    items = [
+        {**m, "nuisance_scale": params.nuisance_scale}
+        for m in missions
+        if m["folder"] not in queued
+    ]
     names = ", ".join(f"{m['rig']} ({m['n_poses']} poses)" for m in items)
     return Plan(
         items=items,

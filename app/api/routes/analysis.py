@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated
 
 from fastapi import APIRouter, Query
 
+from app.analysis_schemas import ScoringOut, SummaryOut, TrendOut, as_response
 from app.api.deps import (
     CurrentUser,
     DatasetDep,
@@ -25,9 +26,9 @@ router = APIRouter(tags=["analysis"])
 
 
 @router.get("/summary")
-def read_summary(session: SessionDep, user: CurrentUser) -> dict[str, Any]:
+def read_summary(session: SessionDep, user: CurrentUser) -> SummaryOut:
     """Rigs, datasets, model sets, headline residuals per model set and review counts."""
-    return dashboard_summary(session=session, user=user)
+    return as_response(SummaryOut, dashboard_summary(session=session, user=user))
 
 
 @router.get("/trend")
@@ -42,7 +43,7 @@ def read_trend(
     sol_min: OptionalSolQuery = None,
     sol_max: OptionalSolQuery = None,
     max_points: Annotated[int, Query(ge=100, le=50_000)] = DEFAULT_MAX_POINTS,
-) -> dict[str, Any]:
+) -> TrendOut:
     """Residual length vs sol, one panel per ``model_set_id`` (repeat the parameter); a panel
     of more than ``max_points`` points comes binned by sol (ask a narrower sol range)."""
     filters = TrendFilter(
@@ -53,20 +54,22 @@ def read_trend(
         sol_min=sol_min,
         sol_max=sol_max,
     )
-    return residual_trend(
+    trend = residual_trend(
         session=session,
         user=user,
         model_set_ids=model_set_id,
         filters=filters,
         max_points=max_points,
     )
+    return as_response(TrendOut, trend)
 
 
 @router.get("/datasets/{dataset_id}/scoring")
 def read_scoring(
     session: SessionDep, user: CurrentUser, dataset: DatasetDep, model_set_id: IdQuery
-) -> dict[str, Any]:
+) -> ScoringOut:
     """KVRes Tables 1 and 2 (consensus, per reviewer), agreement, disagreements."""
     if model_set_id not in dataset_model_set_ids(session=session, dataset=dataset):
         raise AppError("model_set_not_in_dataset", model_set_id=model_set_id, dataset_id=dataset.id)
-    return scoring_report(session=session, dataset=dataset, model_set_id=model_set_id, user=user)
+    report = scoring_report(session=session, dataset=dataset, model_set_id=model_set_id, user=user)
+    return as_response(ScoringOut, report)

@@ -20,6 +20,7 @@ from app.api.deps import (
 )
 from app.core.errors import AppError
 from app.jobs.kinds import JOB_KINDS
+from app.jobs.params import DatasetJobParams, IngestParams
 from app.schemas import DatasetDetailOut, DatasetOut, DetectIn, ExportIn, IngestIn, JobOut, PoseOut
 from app.services.catalog import (
     dataset_model_set_ids,
@@ -83,7 +84,7 @@ def ingest_folder(
     job = create_job(
         session=session,
         kind="ingest",
-        params={"path": str(path.resolve()), "name": body.name, "arm": body.arm},
+        params=IngestParams(path=str(path.resolve()), name=body.name, arm=body.arm),
         user=admin,
         kinds=list(JOB_KINDS),
     )
@@ -105,7 +106,7 @@ def _start(
     job = create_job(
         session=session,
         kind=kind,
-        params={"dataset_id": dataset.id, "model_set_id": model_set_id},
+        params=DatasetJobParams(dataset_id=dataset.id, model_set_id=model_set_id),
         user=user,
         kinds=list(JOB_KINDS),
     )

@@ -5,20 +5,18 @@ from __future__ import annotations
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, Query, Response
-from pydantic import BaseModel
+from pydantic import BaseModel, Field
 
+from app.analysis_schemas import ScoreMapOut
 from app.api.deps import (
-    CountQuery,
     CurrentUser,
     DetectionDep,
     IdQuery,
-    OptionalIdQuery,
-    OptionalSolQuery,
     SessionDep,
     SettingsDep,
 )
 from app.core.errors import AppError
-from app.schemas import DetectionOut
+from app.schemas import MAX_INT, DetectionOut
 from app.services.detections import (
     MetricRange,
     QueueFilter,
@@ -42,55 +40,75 @@ class QueuePositionOut(BaseModel):
     total: int
 
 
-def queue_filter(
-    user: CurrentUser,
-    dataset_id: OptionalIdQuery = None,
-    model_set_id: OptionalIdQuery = None,
-    pose_id: OptionalIdQuery = None,
-    rig_id: OptionalIdQuery = None,
-    data_set: str | None = None,
-    resolution: str | None = None,
-    sol_min: OptionalSolQuery = None,
-    sol_max: OptionalSolQuery = None,
-    residual_min_mm: float | None = None,
-    residual_max_mm: float | None = None,
-    metric: Annotated[
-        list[str] | None, Query(description="'name:low:high', either bound may be empty")
-    ] = None,
-    queue: bool = False,
-    mine_unreviewed: bool = False,
-) -> QueueFilter:
+_Id = Field(None, ge=1, le=MAX_INT)
+_Sol = Field(None, ge=-1_000_000, le=1_000_000)
+
+
+class QueueQuery(BaseModel):
+    """The review queue's filters, as query parameters; None (or empty) means no filter.
+
+    Beyond these types, :func:`~app.services.queue_checks.check_queue_filter` refuses an
+    inverted range, a negative residual, an unknown resolution or metric (``bad_filter``),
+    and a ``metric`` that does not parse is ``bad_metric_range`` (both 422).
+    """
+
+    dataset_id: int | None = _Id
+    model_set_id: int | None = _Id
+    pose_id: int | None = _Id
+    rig_id: int | None = _Id
+    data_set: str | None = None
+    resolution: str | None = Field(None, description="'full' or 'half'")
+    sol_min: int | None = _Sol
+    sol_max: int | None = _Sol
+    residual_min_mm: float | None = None
+    residual_max_mm: float | None = None
+    metric: list[str] | None = Field(None, description="'name:low:high', either bound may be empty")
+    queue: bool = Field(
+        False, description="only the detections that need the user's verdict (the review queue)"
+    )
+    mine_unreviewed: bool = Field(False, description="only those the user has not judged")
+
+
+class QueuePageQuery(BaseModel):
+    """A page of the queue: ``limit`` detections from ``offset`` (0-based)."""
+
+    offset: int = Field(0, ge=0, le=MAX_INT)
+    limit: int = Field(100, ge=1, le=1000)
+
+
+def queue_filter(user: CurrentUser, query: Annotated[QueueQuery, Query()]) -> QueueFilter:
     """The queue's filters from the query string, checked (422 naming the field)."""
     try:
-        ranges = tuple(MetricRange.parse(text) for text in metric or [])
+        ranges = tuple(MetricRange.parse(text) for text in query.metric or [])
     except ValueError as exc:
         raise AppError("bad_metric_range", reason=str(exc)) from exc
     check_queue_filter(
-        sol_min=sol_min,
-        sol_max=sol_max,
-        residual_min_mm=residual_min_mm,
-        residual_max_mm=residual_max_mm,
-        resolution=resolution or None,
+        sol_min=query.sol_min,
+        sol_max=query.sol_max,
+        residual_min_mm=query.residual_min_mm,
+        residual_max_mm=query.residual_max_mm,
+        resolution=query.resolution or None,
         metric_ranges=ranges,
     )
     return QueueFilter(
-        dataset_id=dataset_id,
-        model_set_id=model_set_id,
-        pose_id=pose_id,
-        rig_id=rig_id,
-        data_set=data_set or None,
-        resolution=resolution or None,
-        sol_min=sol_min,
-        sol_max=sol_max,
-        residual_min_mm=residual_min_mm,
-        residual_max_mm=residual_max_mm,
+        dataset_id=query.dataset_id,
+        model_set_id=query.model_set_id,
+        pose_id=query.pose_id,
+        rig_id=query.rig_id,
+        data_set=query.data_set or None,
+        resolution=query.resolution or None,
+        sol_min=query.sol_min,
+        sol_max=query.sol_max,
+        residual_min_mm=query.residual_min_mm,
+        residual_max_mm=query.residual_max_mm,
         metric_ranges=ranges,
-        needs_review=queue,
-        unreviewed_by=user.id if mine_unreviewed or queue else None,
+        needs_review=query.queue,
+        unreviewed_by=user.id if query.mine_unreviewed or query.queue else None,
     )
 
 
 QueueFilterDep = Annotated[QueueFilter, Depends(queue_filter)]
+QueuePageDep = Annotated[QueuePageQuery, Query()]
 
 
 @router.get("")
@@ -98,16 +116,17 @@ def read_detections(
     session: SessionDep,
     user: CurrentUser,
     filters: QueueFilterDep,
+    page: QueuePageDep,
     response: Response,
-    offset: CountQuery = 0,
-    limit: Annotated[int, Query(ge=1, le=1000)] = 100,
 ) -> list[DetectionOut]:
     """Detections, most suspect first; ``queue=true`` keeps those that need the user's verdict
     (they lack the verdicts the review policy asks for and the user has not judged them).
 
     The length of the whole queue is in the ``X-Total-Count`` header; page with ``offset``.
     """
-    found, total = queue_page(session=session, filters=filters, offset=offset, limit=limit)
+    found, total = queue_page(
+        session=session, filters=filters, offset=page.offset, limit=page.limit
+    )
     response.headers[TOTAL_HEADER] = str(total)
     return [detection_out(session=session, detection=d, user=user) for d in found]
 
@@ -132,9 +151,9 @@ def read_score_map(
     settings: SettingsDep,
     side: Literal["left", "right"],
     fine: bool = False,
-) -> list[list[float]]:
+) -> ScoreMapOut:
     """The coarse (or fine) score map of one camera (rows = lines of shifts)."""
     values = score_map(detection=detection, side=side, data_dir=settings.data_dir, fine=fine)
     if values is None:
         raise AppError("not_found", what=f"score map {side} of detection", id=detection.id)
-    return values
+    return ScoreMapOut(values)

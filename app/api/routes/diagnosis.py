@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 from fastapi import APIRouter, status
 from pydantic import BaseModel, Field
 
+from app.analysis_schemas import DiagnosisDocumentOut, SavedModelsOut, as_response
 from app.api.deps import (
     CurrentUser,
     DatasetDep,
@@ -18,6 +17,7 @@ from app.api.deps import (
 )
 from app.core.errors import AppError
 from app.jobs.kinds import JOB_KINDS
+from app.jobs.params import DatasetJobParams
 from app.schemas import MAX_INT, JobOut
 from app.services.catalog import dataset_model_set_ids
 from app.services.diagnosis import diagnosis_document, save_extended_model
@@ -52,7 +52,7 @@ def diagnose_dataset(
     job = create_job(
         session=session,
         kind="diagnose",
-        params={"dataset_id": dataset.id, "model_set_id": body.model_set_id},
+        params=DatasetJobParams(dataset_id=dataset.id, model_set_id=body.model_set_id),
         user=user,
         kinds=list(JOB_KINDS),
     )
@@ -61,20 +61,22 @@ def diagnose_dataset(
     return JobOut.model_validate(job)
 
 
-@router.get("/diagnoses/{job_id}")
-def read_diagnosis(job: JobDep, settings: SettingsDep, user: CurrentUser) -> dict[str, Any]:
+@router.get("/diagnoses/{job_id}", response_model_exclude_unset=True)
+def read_diagnosis(job: JobDep, settings: SettingsDep, user: CurrentUser) -> DiagnosisDocumentOut:
     """The document of a finished diagnose job: ``diagnosis`` (the report section),
     ``structure`` (residuals against every factor, nominal and extended), ``pose_db_id``
     (the pose of each row, for links to the review page) and ``extended``."""
-    return diagnosis_document(data_dir=settings.data_dir, job=job)
+    return as_response(
+        DiagnosisDocumentOut, diagnosis_document(data_dir=settings.data_dir, job=job)
+    )
 
 
 @router.post("/diagnoses/{job_id}/save")
 def save_diagnosis(
     session: SessionDep, settings: SettingsDep, user: CurrentUser, job: JobDep, body: SaveExtendedIn
-) -> dict[str, Any]:
+) -> SavedModelsOut:
     """Store the extended model as a new arm model (the dataset's) and/or camera model set
     (attached to the dataset). Returns ``{"arm_model_id", "model_set_id"}``."""
     out = save_extended_model(session=session, data_dir=settings.data_dir, job=job, name=body.name)
     session.commit()
-    return out
+    return as_response(SavedModelsOut, out)

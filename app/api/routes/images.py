@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Annotated, Any, Literal
+from typing import Annotated, Literal
 
 from fastapi import APIRouter, Query, Response
 
+from app.analysis_schemas import OverlaysOut, as_response
 from app.api.deps import CurrentUser, DetectionDep, PoseDep, SessionDep, SettingsDep
 from app.core.errors import AppError
 from app.models import Pose
+from app.schemas import file_response
 from app.services.detections import score_map
 from app.services.images import ImageTooLargeError, crop_png, display_png, heatmap_png
 from app.services.overlays import detection_overlays
@@ -19,6 +21,7 @@ router = APIRouter(tags=["images"])
 
 _PNG = "image/png"
 _CACHE = {"Cache-Control": "private, max-age=3600"}
+_PNG_FILE = file_response("a PNG image", _PNG)
 
 
 def _image_of(pose: Pose, side: str) -> str:
@@ -40,7 +43,7 @@ def _png(pose: Pose, side: str, make: Callable[[], bytes]) -> Response:
     return Response(content, media_type=_PNG, headers=_CACHE)
 
 
-@router.get("/poses/{pose_id}/images/{side}", response_class=Response)
+@router.get("/poses/{pose_id}/images/{side}", response_class=Response, responses=_PNG_FILE)
 def read_pose_image(
     pose: PoseDep, settings: SettingsDep, side: Literal["left", "right"]
 ) -> Response:
@@ -56,7 +59,7 @@ def read_pose_image(
     )
 
 
-@router.get("/poses/{pose_id}/images/{side}/crop", response_class=Response)
+@router.get("/poses/{pose_id}/images/{side}/crop", response_class=Response, responses=_PNG_FILE)
 def read_pose_crop(
     pose: PoseDep,
     settings: SettingsDep,
@@ -81,7 +84,11 @@ def read_pose_crop(
     )
 
 
-@router.get("/detections/{detection_id}/score-maps/{side}/image", response_class=Response)
+@router.get(
+    "/detections/{detection_id}/score-maps/{side}/image",
+    response_class=Response,
+    responses=_PNG_FILE,
+)
 def read_score_map_image(
     detection: DetectionDep,
     settings: SettingsDep,
@@ -97,8 +104,6 @@ def read_score_map_image(
 
 
 @router.get("/detections/{detection_id}/overlays")
-def read_overlays(
-    session: SessionDep, user: CurrentUser, detection: DetectionDep
-) -> dict[str, Any]:
+def read_overlays(session: SessionDep, user: CurrentUser, detection: DetectionDep) -> OverlaysOut:
     """Predicted and detected template rings per camera, in image pixels (sample, line)."""
-    return detection_overlays(session=session, detection=detection)
+    return as_response(OverlaysOut, detection_overlays(session=session, detection=detection))

@@ -21,7 +21,7 @@ from app.api.deps import (
     SettingsDep,
 )
 from app.core.errors import AppError
-from app.schemas import JobFailureOut, JobLogOut, JobOut
+from app.schemas import JobFailureOut, JobLogOut, JobOut, file_response
 from app.services.jobs import cancel_job, job_failures, job_log, list_jobs, retry_job
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
@@ -77,7 +77,11 @@ def retry(session: SessionDep, runner: RunnerDep, user: JobUser, job: EditableJo
     return out
 
 
-@router.get("/{job_id}/files/dataset.zip", response_class=Response)
+@router.get(
+    "/{job_id}/files/dataset.zip",
+    response_class=Response,
+    responses=file_response("a zip of the dataset folder", "application/zip"),
+)
 def download_dataset_zip(job: ReadableJobFiles, settings: SettingsDep) -> Response:
     """The v1 dataset folder an export job wrote (with measurements.csv), as a zip."""
     folder = (job.result or {}).get("folder")
@@ -96,7 +100,11 @@ def download_dataset_zip(job: ReadableJobFiles, settings: SettingsDep) -> Respon
     )
 
 
-@router.get("/{job_id}/files/{name}")
+@router.get(
+    "/{job_id}/files/{name}",
+    response_class=FileResponse,
+    responses=file_response("the file", *sorted(set(_EXPORT_FILES.values()))),
+)
 def download(job: ReadableJobFiles, settings: SettingsDep, name: str) -> FileResponse:
     """A file an export job wrote (``detections.csv``, ``detections.json``,
     ``manifest.json``); for its creator, leads and admins (blind mode)."""

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 from fastapi import APIRouter
 
+from app.analysis_schemas import OrientationTrendOut, as_response
 from app.api.deps import (
     CurrentUser,
     DetectionDep,
@@ -36,9 +35,9 @@ def read_orientation_trend(
     resolution: str | None = None,
     sol_min: OptionalSolQuery = None,
     sol_max: OptionalSolQuery = None,
-) -> dict[str, Any]:
+) -> OrientationTrendOut:
     """Orientation residual vs sol, one panel per ``model_set_id`` (repeat the parameter)."""
-    return orientation_trend(
+    trend = orientation_trend(
         session=session,
         model_set_ids=model_set_id,
         dataset_id=dataset_id,
@@ -46,3 +45,4 @@ def read_orientation_trend(
         sol_min=sol_min,
         sol_max=sol_max,
     )
+    return as_response(OrientationTrendOut, trend)

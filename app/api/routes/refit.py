@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import Annotated, Literal
 
 from fastapi import APIRouter, Query, Response, status
 from pydantic import BaseModel, Field
 
+from app.analysis_schemas import CompareOut, as_response
 from app.api.deps import (
     CurrentUser,
     DatasetDep,
@@ -21,7 +22,7 @@ from app.api.deps import (
 from app.core.errors import AppError
 from app.jobs.kinds import JOB_KINDS
 from app.models import CameraModelSet
-from app.schemas import MAX_INT, JobOut
+from app.schemas import MAX_INT, JobOut, file_response
 from app.services.catalog import dataset_model_set_ids
 from app.services.refit import compare_sets, model_set_zip, start_refit
 
@@ -75,7 +76,7 @@ def compare(
     model_set_id: IdListQuery,
     data_model_set_id: OptionalIdQuery = None,
     sols_per_bin: Annotated[int, Query(ge=1, le=100_000)] = 10,
-) -> dict[str, Any]:
+) -> CompareOut:
     """Residual statistics per window and model set, and trend panels, on the same data:
     the accepted detections of ``data_model_set_id`` (default: the first ``model_set_id``)."""
     linked = set(dataset_model_set_ids(session=session, dataset=dataset))
@@ -90,16 +91,21 @@ def compare(
     data_set = session.get(CameraModelSet, data_model_set_id or model_set_id[0])
     if data_set is None:  # pragma: no cover - linked ids exist
         raise AppError("not_found", what="model set", id=data_model_set_id)
-    return compare_sets(
+    table = compare_sets(
         session=session,
         dataset=dataset,
         data_model_set=data_set,
         model_sets=chosen,
         sols_per_bin=sols_per_bin,
     )
+    return as_response(CompareOut, table)
 
 
-@router.get("/model-sets/{model_set_id}/files/models.zip", response_class=Response)
+@router.get(
+    "/model-sets/{model_set_id}/files/models.zip",
+    response_class=Response,
+    responses=file_response("a zip of the JPL model files", "application/zip"),
+)
 def download_model_set(model_set: ModelSetDep) -> Response:
     """The model set as JPL text files (full and half resolution) with provenance.json."""
     return Response(

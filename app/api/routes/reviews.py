@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter, status
 
 from app.api.deps import CurrentUser, DetectionDep, SessionDep
-from app.schemas import ReviewEventOut, ReviewIn, ReviewOut, ReviewUndoIn
+from app.schemas import ReviewEventOut, ReviewIn, ReviewOut, ReviewUndoIn, ReviewUndoOut
 from app.services.detections import review_out
 from app.services.reviews import (
     review_detection,
@@ -32,10 +32,10 @@ def add_review(
 @router.post("/undo")
 def undo_my_review(
     session: SessionDep, user: CurrentUser, detection: DetectionDep, body: ReviewUndoIn
-) -> ReviewOut | None:
+) -> ReviewUndoOut:
     """Undo the user's change that made ``version``: the review as before it (null: none)."""
     review = undo_review(session=session, detection=detection, user=user, version=body.version)
-    return None if review is None else review_out(review)
+    return ReviewUndoOut(None if review is None else review_out(review))
 
 
 @router.get("")
