@@ -31,9 +31,11 @@ from sqlalchemy import (
     Index,
     Integer,
     MetaData,
+    SmallInteger,
     String,
     Text,
     UniqueConstraint,
+    false,
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
@@ -230,6 +232,10 @@ class Pose(Base):
     __table_args__ = (
         UniqueConstraint("dataset_id", "pose_key"),
         Index("ix_pose_dataset_sol", "dataset_id", "sol"),
+        # The review page's filters on poses.
+        Index("ix_pose_sol", "sol"),
+        Index("ix_pose_resolution", "resolution"),
+        Index("ix_pose_data_set", "data_set"),
     )
 
     id: Mapped[int] = mapped_column(primary_key=True)
@@ -257,11 +263,20 @@ class Detection(Base):
     camera has none. ``auto_verdict`` is ``accepted``, ``rejected`` or ``None`` (not judged).
     Score maps are ``.npy`` files in the data folder, paths relative to it. ``consensus`` is
     what its reviews add up to under the dataset's review policy (:mod:`app.services.consensus`),
-    recomputed whenever a verdict, an adjudication or the policy changes.
+    recomputed whenever a verdict, an adjudication or the policy changes. ``suspicion_tier``,
+    ``suspicion_key`` and ``near_boundary`` are its rank in the review queue, ``verdict_count``
+    its number of current reviews (:mod:`app.services.suspicion`).
     """
 
     __tablename__ = "detection"
-    __table_args__ = (UniqueConstraint("pose_id", "model_set_id", "fiducial"),)
+    __table_args__ = (
+        UniqueConstraint("pose_id", "model_set_id", "fiducial"),
+        # The queue, most suspect first, as a whole and per model set.
+        Index("ix_detection_queue", "suspicion_tier", "suspicion_key", "id"),
+        Index(
+            "ix_detection_model_set_queue", "model_set_id", "suspicion_tier", "suspicion_key", "id"
+        ),
+    )
 
     id: Mapped[int] = mapped_column(primary_key=True)
     pose_id: Mapped[int] = mapped_column(ForeignKey("pose.id", ondelete="CASCADE"))
@@ -288,6 +303,10 @@ class Detection(Base):
     consensus: Mapped[str] = mapped_column(
         String(24), default="unreviewed", server_default="unreviewed", index=True
     )
+    suspicion_tier: Mapped[int] = mapped_column(SmallInteger, default=3, server_default="3")
+    suspicion_key: Mapped[float] = mapped_column(Float, default=1.0e300, server_default="1e300")
+    near_boundary: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false())
+    verdict_count: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
     created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
 
     pose: Mapped[Pose] = relationship()

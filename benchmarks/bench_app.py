@@ -1,7 +1,7 @@
 """The review app's endpoints at scale: latency percentiles and server memory, two databases.
 
     python benchmarks/bench_app.py [--poses 100000] [--database sqlite|postgresql]
-                                   [--requests 20] [--json FILE]
+                                   [--requests 20] [--json FILE] [--endpoint NAME ...]
 
 For each database a fresh one is built in a temporary folder by bulk SQL through the models'
 tables (one rig, model set and dataset; ``--poses`` poses with one detection and residual each;
@@ -57,6 +57,7 @@ from app.models import (
     Review,
     Rig,
 )
+from app.services.suspicion import backfill_suspicion
 from app.services.users import create_user
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -151,6 +152,7 @@ def build_database(url: str, poses: int) -> dict[str, Any]:
                 for d in detection_ids[::4]
             ],
         )
+        backfill_suspicion(session.connection())
         session.commit()
         ids = {
             "dataset_id": dataset.id,
@@ -283,7 +285,13 @@ def _percentiles(seconds: list[float]) -> dict[str, float]:
     return {f"p{q}_ms": round(float(np.percentile(ms, q)), 2) for q in (50, 95, 99)}
 
 
-def measure(base: str, ids: dict[str, Any], requests: int, timeout_s: float) -> dict[str, Any]:
+def measure(
+    base: str,
+    ids: dict[str, Any],
+    requests: int,
+    timeout_s: float,
+    endpoints: tuple[str, ...] = ENDPOINTS,
+) -> dict[str, Any]:
     """Each endpoint ``requests`` times at concurrency 1, then 8."""
     with httpx.Client(base_url=base, timeout=timeout_s) as first:
         token = first.get("/api/v1/session").json()["csrf_token"]
@@ -299,7 +307,7 @@ def measure(base: str, ids: dict[str, Any], requests: int, timeout_s: float) -> 
     out: dict[str, Any] = {}
     counter = iter(range(10**9))
     lock = threading.Lock()
-    for name in ENDPOINTS:
+    for name in endpoints:
         out[name] = {}
         for level in (1, 8):
             clients = [
@@ -350,7 +358,9 @@ def database_url(kind: str, folder: Path) -> Iterator[str]:
         yield create_database(admin_url)
 
 
-def run(kind: str, poses: int, requests: int, timeout_s: float) -> dict[str, Any]:
+def run(
+    kind: str, poses: int, requests: int, timeout_s: float, endpoints: tuple[str, ...] = ENDPOINTS
+) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix=f"kvres-bench-app-{kind}-") as tmp:
         folder = Path(tmp)
         with database_url(kind, folder) as url:
@@ -358,7 +368,7 @@ def run(kind: str, poses: int, requests: int, timeout_s: float) -> dict[str, Any
             ids = build_database(url, poses)
             print(f"{kind}: built {poses} poses in {time.perf_counter() - t0:.1f} s", flush=True)
             with server(url, folder / "data") as (base, process), PeakRss(process) as rss:
-                endpoints = measure(base, ids, requests, timeout_s)
+                endpoints = measure(base, ids, requests, timeout_s, endpoints)
             return {"rss_mb": round(rss.peak_mb, 1), "endpoints": endpoints}
 
 
@@ -369,16 +379,20 @@ def main() -> None:
     parser.add_argument("--requests", type=int, default=20, help="requests per endpoint and level")
     parser.add_argument("--timeout", type=float, default=300.0, help="seconds per request")
     parser.add_argument("--json", help="write the figures to this file")
+    parser.add_argument(
+        "--endpoint", choices=ENDPOINTS, action="append", help="only these (default: all)"
+    )
     args = parser.parse_args()
+    names = tuple(args.endpoint or ENDPOINTS)
     kinds = args.database or ["sqlite", "postgresql"]
     result: dict[str, Any] = {"poses": args.poses, "databases": {}}
     for kind in kinds:
-        result["databases"][kind] = run(kind, args.poses, args.requests, args.timeout)
+        result["databases"][kind] = run(kind, args.poses, args.requests, args.timeout, names)
     print(f"\n{args.poses} poses; p50 / p95 / p99 ms; {args.requests} requests per cell\n")
     print("| database | endpoint | c1 | c8 |")
     print("|---|---|---|---|")
     for kind, figures in result["databases"].items():
-        for name in ENDPOINTS:
+        for name in names:
             cells = [
                 " / ".join(f"{figures['endpoints'][name][c][f'p{q}_ms']:.0f}" for q in (50, 95, 99))
                 for c in ("c1", "c8")

@@ -27,6 +27,7 @@ from app.models import (
     Rig,
     User,
 )
+from app.services.suspicion import backfill_suspicion
 
 __all__ = ["BulkRows", "bulk_dataset"]
 
@@ -185,5 +186,6 @@ def bulk_dataset(
                 }
             )
     _insert(session, Review.__table__, review_rows)
+    backfill_suspicion(session.connection(), after_id=int(detection_ids[0]) - 1)
     session.commit()
     return BulkRows(dataset_id, model_set_id, rig_id, tuple(user_ids), n)

@@ -35,6 +35,7 @@ __all__ = [
     "Match",
     "carry_over_note",
     "carry_over_verdicts",
+    "distance_px",
     "nearest_judged",
 ]
 
@@ -50,7 +51,7 @@ class Match:
     distance_px: float
 
 
-def _distance_px(a: Detection, b: Detection) -> float:
+def distance_px(a: Detection, b: Detection) -> float:
     """The larger of the left and right distances between the detected positions (inf when
     either lacks one)."""
     worst = 0.0
@@ -79,8 +80,8 @@ def nearest_judged(*, session: Session, detection: Detection) -> Match | None:
     )
     if not others:
         return None
-    best = min(others, key=lambda o: (_distance_px(detection, o), o.id))
-    return Match(best, _distance_px(detection, best))
+    best = min(others, key=lambda o: (distance_px(detection, o), o.id))
+    return Match(best, distance_px(detection, best))
 
 
 def _copy_reviews(session: Session, target: Detection, source: Detection) -> int:

@@ -7,8 +7,9 @@ acceptance boundary (by default), or all of them (``review_all``). For the other
 acceptance that no reviewer contradicted is enough (``auto_accept_suffices``).
 
 The **consensus** of a detection, stored in ``detection.consensus`` and recomputed whenever a
-verdict, an adjudication or the policy changes (:func:`recompute_consensus`). With ``n`` the
-number of current verdicts (one per reviewer, carried-over ones included), ``f`` of them
+verdict, an adjudication or the policy changes (:func:`recompute_consensus`, which also keeps
+``detection.verdict_count``, the number of current verdicts the review queue filters on). With
+``n`` the number of current verdicts (one per reviewer, carried-over ones included), ``f`` of them
 ``found`` and ``x`` ``not_found``, and ``k`` the policy's required number:
 
 ``adjudicated_found`` / ``adjudicated_not_found``
@@ -186,7 +187,7 @@ def recompute_consensus(*, session: Session, detection_ids: Iterable[int]) -> di
 def _recompute_chunk(session: Session, ids: list[int]) -> dict[int, str]:
     rows = list(
         session.execute(
-            select(Detection.id, Detection.consensus, Pose.dataset_id)
+            select(Detection.id, Detection.consensus, Detection.verdict_count, Pose.dataset_id)
             .join(Pose, Pose.id == Detection.pose_id)
             .where(Detection.id.in_(ids))
         )
@@ -204,22 +205,30 @@ def _recompute_chunk(session: Session, ids: list[int]) -> dict[int, str]:
             )
         )
     }
-    by_dataset = policies(session=session, dataset_ids={d for _, _, d in rows})
+    by_dataset = policies(session=session, dataset_ids={d for _, _, _, d in rows})
     out: dict[int, str] = {}
     changed: dict[str, list[int]] = defaultdict(list)
-    for detection_id, stored, dataset_id in rows:
+    counted: dict[int, list[int]] = defaultdict(list)
+    for detection_id, stored, stored_count, dataset_id in rows:
+        current = verdicts.get(detection_id, [])
         state = consensus_state(
-            verdicts.get(detection_id, []),
+            current,
             required=by_dataset[dataset_id].required_verdicts,
             adjudicated=adjudicated.get(detection_id),
         )
         if stored != state:
             changed[state].append(detection_id)
+        if stored_count != len(current):
+            counted[len(current)].append(detection_id)
         out[detection_id] = state
+    # ORM-enabled UPDATEs: loaded Detection objects get the new values too.
     for state, changed_ids in changed.items():
-        # An ORM-enabled UPDATE: loaded Detection objects get the new state too.
         session.execute(
             update(Detection).where(Detection.id.in_(changed_ids)).values(consensus=state)
+        )
+    for count, counted_ids in counted.items():
+        session.execute(
+            update(Detection).where(Detection.id.in_(counted_ids)).values(verdict_count=count)
         )
     return out
 

@@ -3,7 +3,7 @@
 The queue (``needs_review``) holds the detections that still lack the number of verdicts their
 dataset's review policy asks for (:mod:`app.services.consensus`) and that the policy says must
 be reviewed (by default those over the spec and those the acceptance rule rejected *near its
-boundary*: every failing metric within ``boundary_fraction`` of its threshold, perhaps a
+boundary*: every failing metric within ``BOUNDARY_FRACTION`` of its threshold, perhaps a
 correct detection wrongly rejected) or that someone began to review; a reviewer's default queue
 also leaves out what they judged themselves (``unreviewed_by``): "needs my verdict". Settled
 detections (adjudicated) never queue. It is ordered most suspect first:
@@ -12,41 +12,63 @@ detections (adjudicated) never queue. It is ordered most suspect first:
 2. rejected near the boundary, closest to it first;
 3. other rejected detections, then the rest, longest residual first (none last).
 
-Filters on metrics (``metric_ranges``) and the boundary test read the detection's ``metrics``
-JSON, so they are applied here in Python after the SQL filters; a dataset has thousands of
-detections, not millions.
+The database does the ranking: each detection stores its rank (:mod:`app.services.suspicion`)
+and its number of verdicts, an index orders the queue, and a page is one query that starts
+after a *cursor* (the rank of the last row shown, :class:`Cursor`) rather than skipping
+``offset`` rows. Filters on metrics (``metric_ranges``) read the ``metrics`` JSON, so they are
+applied in Python to the ranked rows as they stream in.
 """
 
 from __future__ import annotations
 
+import base64
+import binascii
 import json
 import math
-from collections.abc import Mapping, Sequence
+from collections import defaultdict
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
-from functools import lru_cache
-from importlib import resources
+from itertools import islice
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from sqlalchemy import and_, exists, func, not_, select
-from sqlalchemy.orm import Session
+from sqlalchemy import Select, and_, exists, false, func, not_, or_, select, true, tuple_
+from sqlalchemy.orm import Session, contains_eager, joinedload
 
-from app.models import CameraModelSet, Dataset, Detection, Pose, Residual, Review, User
+from app.models import (
+    CameraModelSet,
+    Dataset,
+    Detection,
+    Pose,
+    Residual,
+    Review,
+    ReviewPolicy,
+    Rig,
+    User,
+)
 from app.schemas import DetectionOut, MetricCheckOut, ResidualOut, ReviewOut
-from app.services.carry_over import carry_over_note
-from app.services.consensus import Policy, policies, policy_of, policy_requires, visible_consensus
+from app.services.audit import sees_all
+from app.services.carry_over import CARRY_TOLERANCE_PX, distance_px
+from app.services.consensus import DEFAULT_POLICY, Policy, policies, visible_consensus
 from app.services.queue_checks import metric_checks
-from app.services.reviews import visible_reviews
-from kvres_core.detection.acceptance import AcceptanceRule, rule_from_dict
-from kvres_core.errors import ConfigurationError
+from app.services.suspicion import (
+    BOUNDARY_FRACTION,
+    acceptance_margin,
+    metric_value,
+    near_boundary,
+    shipped_rule,
+)
 
 __all__ = [
     "BOUNDARY_FRACTION",
+    "Cursor",
     "MetricRange",
     "QueueFilter",
+    "QueuePage",
     "acceptance_margin",
     "detection_out",
+    "detection_outs",
     "fine_score_map_path",
     "list_detections",
     "near_boundary",
@@ -57,8 +79,9 @@ __all__ = [
     "shipped_rule",
 ]
 
-BOUNDARY_FRACTION = 0.25
-"""A rejected detection is near the boundary when its margin is at least -0.25."""
+_ADJUDICATED = ("adjudicated_found", "adjudicated_not_found")
+_CHUNK = 100
+_STREAM = 500
 
 
 @dataclass(frozen=True)
@@ -100,76 +123,54 @@ class QueueFilter:
     metric_ranges: tuple[MetricRange, ...] = ()
     needs_review: bool = False
     unreviewed_by: int | None = None
-    boundary_fraction: float = BOUNDARY_FRACTION
 
 
-@lru_cache(maxsize=1)
-def shipped_rule() -> AcceptanceRule | None:
-    """The acceptance rule shipped with kvres_core (``mbcp-v1``), or None when absent."""
-    try:
-        text = (
-            resources.files("kvres_core")
-            .joinpath("data/acceptance/mbcp-v1.json")
-            .read_text(encoding="utf-8")
-        )
-        return rule_from_dict(json.loads(text), source="mbcp-v1.json")
-    except (FileNotFoundError, ConfigurationError, ValueError):
-        return None
+@dataclass(frozen=True)
+class Cursor:
+    """A place in the queue: the rank ``(tier, key, id)`` of the last row of a page.
 
-
-def _metric(metrics: Mapping[str, Any], name: str, sense: str) -> float | None:
-    """``metrics[name]``, or the worse of ``name_left`` / ``name_right``."""
-    values = [metrics.get(name)]
-    if values[0] is None:
-        values = [metrics.get(f"{name}_left"), metrics.get(f"{name}_right")]
-    numbers = [float(v) for v in values if isinstance(v, int | float)]
-    if not numbers:
-        return None
-    return max(numbers) if sense == "max" else min(numbers)
-
-
-def acceptance_margin(metrics: Mapping[str, Any], rule: AcceptanceRule | None) -> float | None:
-    """The detection's smallest relative margin to the rule's thresholds (< 0: fails one).
-
-    Each threshold ``t`` gives ``(value - t) / |t|`` for a minimum and ``(t - value) / |t|``
-    for a maximum; a NaN metric gives -inf. ``metrics["acceptance_margin"]`` wins when the
-    pipeline stored one. None when nothing can be measured.
+    >>> Cursor.decode(Cursor(1, 0.125, 42).encode())
+    Cursor(tier=1, key=0.125, id=42)
     """
-    stored = metrics.get("acceptance_margin")
-    if isinstance(stored, int | float):
-        return float(stored)
-    if rule is None:
-        return None
-    margins = []
-    for name, threshold in rule.thresholds.items():
-        value = _metric(metrics, name, threshold.sense)
-        if value is None:
-            continue
-        if not math.isfinite(value):
-            margins.append(-math.inf)
-            continue
-        scale = max(abs(threshold.value), 1e-9)
-        delta = value - threshold.value if threshold.sense == "min" else threshold.value - value
-        margins.append(delta / scale)
-    return min(margins) if margins else None
+
+    tier: int
+    key: float
+    id: int
+
+    def encode(self) -> str:
+        text = json.dumps([self.tier, self.key, self.id])
+        return base64.urlsafe_b64encode(text.encode()).decode().rstrip("=")
+
+    @classmethod
+    def decode(cls, text: str) -> Cursor:
+        """The cursor of :meth:`encode`; ValueError naming what is wrong otherwise."""
+        try:
+            raw = base64.urlsafe_b64decode(text + "=" * (-len(text) % 4))
+            tier, key, id_ = json.loads(raw)
+        except (binascii.Error, ValueError, TypeError, UnicodeDecodeError):
+            raise ValueError(f"cursor must be a cursor the queue gave, got {text!r}") from None
+        if not (isinstance(tier, int) and isinstance(key, int | float) and isinstance(id_, int)):
+            raise ValueError(f"cursor must be a cursor the queue gave, got {text!r}")
+        return cls(tier, float(key), id_)
+
+    @classmethod
+    def of(cls, detection: Detection) -> Cursor:
+        return cls(detection.suspicion_tier, detection.suspicion_key, detection.id)
 
 
-def _near_boundary(detection: Detection, margin: float | None, fraction: float) -> bool:
-    if detection.auto_verdict != "rejected":
-        return False
-    # Without a measurable margin every rejection may be near the boundary.
-    return margin is None or margin >= -fraction
+@dataclass(frozen=True)
+class QueuePage:
+    """One page of the queue, the length of the whole queue (None when not counted), and the
+    cursor of the next page (None at the end)."""
 
-
-def near_boundary(detection: Detection, *, fraction: float = BOUNDARY_FRACTION) -> bool:
-    """Whether the rule rejected the detection within ``fraction`` of its thresholds."""
-    margin = acceptance_margin(detection.metrics or {}, shipped_rule())
-    return _near_boundary(detection, margin, fraction)
+    detections: list[Detection]
+    total: int | None
+    next_cursor: str | None
 
 
 def _in_ranges(metrics: Mapping[str, Any], ranges: Sequence[MetricRange]) -> bool:
     for r in ranges:
-        value = _metric(metrics, r.name, "max")
+        value = metric_value(metrics, r.name, "max")
         if value is None or not math.isfinite(value):
             return False
         if (r.low is not None and value < r.low) or (r.high is not None and value > r.high):
@@ -177,35 +178,44 @@ def _in_ranges(metrics: Mapping[str, Any], ranges: Sequence[MetricRange]) -> boo
     return True
 
 
-def _suspicion(
-    detection: Detection,
-    residual_mm: float | None,
-    over_spec: bool,
-    margin: float | None,
-    near: bool,
-) -> tuple[int, float, int]:
-    length = -residual_mm if residual_mm is not None else math.inf
-    if over_spec:
-        return (0, length, detection.id)
-    if near:
-        return (1, abs(margin) if margin is not None else math.inf, detection.id)
-    if detection.auto_verdict == "rejected":
-        return (2, length, detection.id)
-    return (3, length, detection.id)
+_RANK = (Detection.suspicion_tier, Detection.suspicion_key, Detection.id)
 
 
-def _candidates(session: Session, filters: QueueFilter) -> list[tuple[Detection, Residual | None]]:
-    query = (
-        select(Detection, Residual)
-        .join(Pose, Pose.id == Detection.pose_id)
-        .outerjoin(Residual, Residual.detection_id == Detection.id)
+def _needs_verdicts() -> Any:
+    """The policy's test (module docstring) on the stored rank and verdict count."""
+    d = DEFAULT_POLICY
+    required = func.coalesce(ReviewPolicy.required_verdicts, d.required_verdicts)
+    return and_(
+        Detection.consensus.not_in(_ADJUDICATED),
+        Detection.verdict_count < required,
+        or_(
+            Detection.verdict_count > 0,
+            func.coalesce(ReviewPolicy.review_all, true() if d.review_all else false()),
+            and_(
+                func.coalesce(
+                    ReviewPolicy.review_over_spec, true() if d.review_over_spec else false()
+                ),
+                Detection.suspicion_tier == 0,
+            ),
+            and_(
+                func.coalesce(
+                    ReviewPolicy.review_near_boundary,
+                    true() if d.review_near_boundary else false(),
+                ),
+                Detection.near_boundary,
+            ),
+        ),
     )
+
+
+def _where(query: Select[Any], filters: QueueFilter, *, residual_joined: bool) -> Select[Any]:
+    """``query`` (from detection joined to its pose) with the filters' joins and conditions."""
     conditions: list[Any] = []
     if filters.dataset_id is not None:
         conditions.append(Pose.dataset_id == filters.dataset_id)
     if filters.rig_id is not None:
-        query = query.join(Dataset, Dataset.id == Pose.dataset_id)
-        conditions.append(Dataset.rig_id == filters.rig_id)
+        rigs = select(Dataset.id).where(Dataset.rig_id == filters.rig_id)
+        conditions.append(Pose.dataset_id.in_(rigs.scalar_subquery()))
     if filters.model_set_id is not None:
         conditions.append(Detection.model_set_id == filters.model_set_id)
     if filters.pose_id is not None:
@@ -218,93 +228,118 @@ def _candidates(session: Session, filters: QueueFilter) -> list[tuple[Detection,
         conditions.append(Pose.sol >= filters.sol_min)
     if filters.sol_max is not None:
         conditions.append(Pose.sol <= filters.sol_max)
-    if filters.residual_min_mm is not None:
-        conditions.append(Residual.residual_mm >= filters.residual_min_mm)
-    if filters.residual_max_mm is not None:
-        conditions.append(Residual.residual_mm <= filters.residual_max_mm)
+    if filters.residual_min_mm is not None or filters.residual_max_mm is not None:
+        if not residual_joined:
+            query = query.join(Residual, Residual.detection_id == Detection.id)
+        if filters.residual_min_mm is not None:
+            conditions.append(Residual.residual_mm >= filters.residual_min_mm)
+        if filters.residual_max_mm is not None:
+            conditions.append(Residual.residual_mm <= filters.residual_max_mm)
     if filters.unreviewed_by is not None:
-        conditions.append(
-            not_(
-                exists().where(
-                    and_(
-                        Review.detection_id == Detection.id, Review.user_id == filters.unreviewed_by
-                    )
-                )
-            )
+        mine = exists().where(
+            Review.detection_id == Detection.id, Review.user_id == filters.unreviewed_by
         )
-    if conditions:
-        query = query.where(*conditions)
-    return [(d, r) for d, r in session.execute(query)]
+        conditions.append(not_(mine))
+    if filters.needs_review:
+        query = query.outerjoin(ReviewPolicy, ReviewPolicy.dataset_id == Pose.dataset_id)
+        conditions.append(_needs_verdicts())
+    return query.where(*conditions) if conditions else query
 
 
-def _needs_verdicts(
-    detection: Detection, count: int, policy: Policy, over: bool, near: bool
-) -> bool:
-    """Whether the detection still lacks verdicts the policy asks for (module docstring)."""
-    if detection.consensus.startswith("adjudicated_") or count >= policy.required_verdicts:
-        return False
-    return count > 0 or policy_requires(policy, over_spec=over, near_boundary=near)
+def _after(query: Select[Any], cursor: Cursor | None) -> Select[Any]:
+    if cursor is None:
+        return query
+    return query.where(tuple_(*_RANK) > tuple_(cursor.tier, cursor.key, cursor.id))
 
 
-def _review_context(
-    session: Session, filters: QueueFilter
-) -> tuple[dict[int, int], dict[int, int], dict[int, Policy]]:
-    """Verdict counts per detection, the dataset of each detection, the datasets' policies."""
-    if not filters.needs_review:
-        return {}, {}, {}
-    counts: dict[int, int] = {
-        detection_id: n
-        for detection_id, n in session.execute(
-            select(Review.detection_id, func.count()).group_by(Review.detection_id)
-        )
-    }
-    query = select(Detection.id, Pose.dataset_id).join(Pose, Pose.id == Detection.pose_id)
-    if filters.dataset_id is not None:
-        query = query.where(Pose.dataset_id == filters.dataset_id)
-    dataset_of: dict[int, int] = {d: ds for d, ds in session.execute(query)}
-    return counts, dataset_of, policies(session=session, dataset_ids=set(dataset_of.values()))
+def _rows_query(filters: QueueFilter, cursor: Cursor | None) -> Select[Any]:
+    """Detections with their pose and residual loaded, in queue order, after ``cursor``."""
+    query = (
+        select(Detection)
+        .join(Pose, Pose.id == Detection.pose_id)
+        .outerjoin(Residual, Residual.detection_id == Detection.id)
+        .options(contains_eager(Detection.pose), contains_eager(Detection.residual))
+    )
+    query = _where(query, filters, residual_joined=True)
+    return _after(query, cursor).order_by(*_RANK)
 
 
-def _ranked(session: Session, filters: QueueFilter) -> list[Detection]:
-    rule = shipped_rule()
-    counts, dataset_of, by_dataset = _review_context(session, filters)
-    ranked = []
-    for detection, residual in _candidates(session, filters):
-        metrics = detection.metrics or {}
-        if filters.metric_ranges and not _in_ranges(metrics, filters.metric_ranges):
-            continue
-        margin = acceptance_margin(metrics, rule)
-        near = _near_boundary(detection, margin, filters.boundary_fraction)
-        over = bool(residual.over_spec) if residual is not None else False
-        if filters.needs_review and not _needs_verdicts(
-            detection, counts.get(detection.id, 0), by_dataset[dataset_of[detection.id]], over, near
-        ):
-            continue
-        length = residual.residual_mm if residual is not None else None
-        ranked.append((_suspicion(detection, length, over, margin, near), detection))
-    ranked.sort(key=lambda pair: pair[0])
-    return [d for _, d in ranked]
+def _ids_query(filters: QueueFilter, *columns: Any) -> Select[Any]:
+    query = select(*columns).select_from(Detection).join(Pose, Pose.id == Detection.pose_id)
+    return _where(query, filters, residual_joined=False)
+
+
+def _stream(
+    session: Session, filters: QueueFilter, cursor: Cursor | None, offset: int, limit: int
+) -> Iterator[Detection]:
+    """At most ``limit`` detections of the queue after ``cursor`` and ``offset`` more, in
+    order; with metric ranges the ranked rows stream in and are tested here."""
+    query = _rows_query(filters, cursor)
+    if not filters.metric_ranges:
+        yield from session.scalars(query.offset(offset or None).limit(limit))
+        return
+    result = session.scalars(query.execution_options(yield_per=_STREAM))
+    try:
+        kept = (d for d in result if _in_ranges(d.metrics or {}, filters.metric_ranges))
+        yield from islice(kept, offset, offset + limit)
+    finally:
+        result.close()
+
+
+def _count(session: Session, filters: QueueFilter, before: Cursor | None = None) -> int:
+    """The length of the queue (of the part of it before ``before``)."""
+    if filters.metric_ranges:
+        query = _ids_query(filters, Detection.metrics)
+        if before is not None:
+            query = query.where(tuple_(*_RANK) < tuple_(before.tier, before.key, before.id))
+        rows = session.execute(query.execution_options(yield_per=_STREAM))
+        return sum(1 for (metrics,) in rows if _in_ranges(metrics or {}, filters.metric_ranges))
+    query = _ids_query(filters, func.count())
+    if before is not None:
+        query = query.where(tuple_(*_RANK) < tuple_(before.tier, before.key, before.id))
+    return session.scalar(query) or 0
+
+
+def queue_page(
+    *,
+    session: Session,
+    filters: QueueFilter,
+    limit: int = 100,
+    cursor: Cursor | None = None,
+    offset: int = 0,
+    count: bool = True,
+) -> QueuePage:
+    """``limit`` detections of the queue after ``cursor`` (and ``offset`` more skipped, the
+    old way of paging), the queue's length when ``count``, and the next page's cursor."""
+    found = list(islice(_stream(session, filters, cursor, offset, limit + 1), limit + 1))
+    more = len(found) > limit
+    found = found[:limit]
+    total = _count(session, filters) if count else None
+    following = Cursor.of(found[-1]).encode() if more and found else None
+    return QueuePage(found, total, following)
 
 
 def list_detections(
     *, session: Session, filters: QueueFilter, offset: int = 0, limit: int = 100
 ) -> list[Detection]:
     """Detections matching ``filters``, most suspect first (module docstring)."""
-    return _ranked(session, filters)[offset : offset + limit]
-
-
-def queue_page(
-    *, session: Session, filters: QueueFilter, offset: int = 0, limit: int = 100
-) -> tuple[list[Detection], int]:
-    """One page of the queue (as :func:`list_detections`) and the length of the whole queue."""
-    ranked = _ranked(session, filters)
-    return ranked[offset : offset + limit], len(ranked)
+    page = queue_page(session=session, filters=filters, offset=offset, limit=limit, count=False)
+    return page.detections
 
 
 def queue_position(*, session: Session, filters: QueueFilter, detection_id: int) -> tuple[int, int]:
     """(0-based index of the detection in the queue or -1, length of the queue)."""
-    ids = [d.id for d in _ranked(session, filters)]
-    return (ids.index(detection_id) if detection_id in ids else -1, len(ids))
+    total = _count(session, filters)
+    query = _ids_query(filters, Detection.id, *_RANK[:2], Detection.metrics).where(
+        Detection.id == detection_id
+    )
+    row = session.execute(query).first()
+    if row is None or (
+        filters.metric_ranges and not _in_ranges(row.metrics or {}, filters.metric_ranges)
+    ):
+        return -1, total
+    here = Cursor(row.suspicion_tier, row.suspicion_key, row.id)
+    return _count(session, filters, before=here), total
 
 
 def _pair(sample: float | None, line: float | None) -> list[float] | None:
@@ -326,14 +361,13 @@ def review_out(review: Review) -> ReviewOut:
     )
 
 
-def _queue_reason(detection: Detection, near: bool, count: int, policy: Policy, note: str) -> str:
+def _queue_reason(detection: Detection, count: int, policy: Policy, note: str) -> str:
     """Why the detection is (or would be) in the queue: what makes it suspect, how many
     verdicts it has of how many, and whether verdicts of its pose carried over."""
-    residual = detection.residual
     reasons = []
-    if residual is not None and residual.over_spec:
+    if detection.suspicion_tier == 0:
         reasons.append("over spec")
-    if near:
+    if detection.near_boundary:
         reasons.append("rejected near the boundary")
     elif detection.auto_verdict == "rejected":
         reasons.append("rejected")
@@ -361,20 +395,122 @@ def _rejected_by(detection: Detection, checks: list[MetricCheckOut]) -> list[str
     return failed or [detection.reason or "not detected in both cameras"]
 
 
-def detection_out(*, session: Session, detection: Detection, user: User) -> DetectionOut:
-    """The API view of a detection, with the reviews ``user`` may see (blind mode)."""
-    reviews = visible_reviews(session=session, detection=detection, user=user)
-    count = session.scalar(select(func.count()).where(Review.detection_id == detection.id)) or 0
+def _chunks(values: Sequence[int]) -> Iterator[list[int]]:
+    ordered = sorted(set(values))
+    for start in range(0, len(ordered), _CHUNK):
+        yield ordered[start : start + _CHUNK]
+
+
+@dataclass(frozen=True)
+class _Context:
+    """What the API view of a page of detections needs beyond the rows, read in batches."""
+
+    reviews: dict[int, list[Review]]
+    datasets: dict[int, tuple[str, str]]
+    model_sets: dict[int, tuple[str, int]]
+    policies: dict[int, Policy]
+    notes: dict[int, str]
+
+
+def _carry_over_notes(
+    session: Session,
+    detections: Sequence[Detection],
+    reviews: Mapping[int, list[Review]],
+    model_sets: dict[int, tuple[str, int]],
+) -> dict[int, str]:
+    """:func:`app.services.carry_over.carry_over_note` of each detection, in batches."""
+    notes: dict[int, str] = {}
+    unjudged = []
+    for d in detections:
+        carried = next(
+            (
+                r.carried_from_detection_id
+                for r in reviews.get(d.id, [])
+                if r.carried_from_detection_id
+            ),
+            None,
+        )
+        if carried is not None:
+            notes[d.id] = f"verdicts carried over from detection {carried}"
+        elif not reviews.get(d.id):
+            unjudged.append(d)
+    if not unjudged:
+        return notes
+    own = select(Review.detection_id).where(Review.carried_from_detection_id.is_(None))
+    twins: dict[tuple[int, str], list[Detection]] = defaultdict(list)
+    for chunk in _chunks([d.pose_id for d in unjudged]):
+        query = select(Detection).where(Detection.pose_id.in_(chunk), Detection.id.in_(own))
+        for other in session.scalars(query):
+            twins[(other.pose_id, other.fiducial)].append(other)
+    missing = {o.model_set_id for group in twins.values() for o in group} - set(model_sets)
+    if missing:
+        query = select(CameraModelSet.id, CameraModelSet.name, CameraModelSet.version)
+        for chunk in _chunks(list(missing)):
+            for id_, name, version in session.execute(query.where(CameraModelSet.id.in_(chunk))):
+                model_sets[id_] = (name, version)
+    for d in unjudged:
+        others = [o for o in twins.get((d.pose_id, d.fiducial), []) if o.id != d.id]
+        if not others:
+            continue
+        best = min(others, key=lambda o: (distance_px(d, o), o.id))
+        far = distance_px(d, best)
+        name, version = model_sets.get(best.model_set_id, ("", 0))
+        label = f" ({name} v{version})" if name else ""
+        distance = "no position" if math.isinf(far) else f"{far:.2f} px"
+        notes[d.id] = (
+            f"new work: the judged detection {best.id}{label} of this pose is "
+            f"{distance} away, over the {CARRY_TOLERANCE_PX} px tolerance"
+        )
+    return notes
+
+
+def _context(session: Session, detections: Sequence[Detection]) -> _Context:
+    """Reviews (with their reviewers), dataset and model set names, policies and carry-over
+    notes of the detections: a few queries in chunks of ids, none per detection."""
+    reviews: dict[int, list[Review]] = defaultdict(list)
+    for chunk in _chunks([d.id for d in detections]):
+        query = (
+            select(Review)
+            .where(Review.detection_id.in_(chunk))
+            .options(joinedload(Review.user))
+            .order_by(Review.id)
+        )
+        for review in session.scalars(query):
+            reviews[review.detection_id].append(review)
+    dataset_ids = {d.pose.dataset_id for d in detections}
+    datasets: dict[int, tuple[str, str]] = {}
+    query = select(Dataset.id, Dataset.name, Rig.name).join(Rig, Rig.id == Dataset.rig_id)
+    for chunk in _chunks(list(dataset_ids)):
+        for id_, name, rig in session.execute(query.where(Dataset.id.in_(chunk))):
+            datasets[id_] = (name, rig)
+    model_sets: dict[int, tuple[str, int]] = {}
+    query = select(CameraModelSet.id, CameraModelSet.name, CameraModelSet.version)
+    for chunk in _chunks([d.model_set_id for d in detections]):
+        for id_, name, version in session.execute(query.where(CameraModelSet.id.in_(chunk))):
+            model_sets[id_] = (name, version)
+    notes = _carry_over_notes(session, detections, reviews, model_sets)
+    return _Context(
+        reviews=reviews,
+        datasets=datasets,
+        model_sets=model_sets,
+        policies=policies(session=session, dataset_ids=dataset_ids),
+        notes=notes,
+    )
+
+
+def _out(detection: Detection, user: User, context: _Context) -> DetectionOut:
+    reviews = context.reviews.get(detection.id, [])
+    count = len(reviews)
     mine = next((r for r in reviews if r.user_id == user.id), None)
+    visible = reviews if sees_all(user) or mine is not None else []
     residual = detection.residual
     margin = acceptance_margin(detection.metrics or {}, shipped_rule())
-    near = _near_boundary(detection, margin, BOUNDARY_FRACTION)
     pose = detection.pose
-    policy = policy_of(session=session, dataset_id=pose.dataset_id)
-    note = carry_over_note(session=session, detection=detection)
-    dataset = session.get(Dataset, pose.dataset_id)
-    model_set = session.get(CameraModelSet, detection.model_set_id)
+    policy = context.policies.get(pose.dataset_id, DEFAULT_POLICY)
+    dataset, rig = context.datasets.get(pose.dataset_id, ("", ""))
+    model_set, version = context.model_sets.get(detection.model_set_id, ("", 1))
     checks = metric_checks(detection.metrics or {}, shipped_rule())
+    note = context.notes.get(detection.id, "")
     return DetectionOut(
         id=detection.id,
         pose_id=detection.pose_id,
@@ -396,22 +532,37 @@ def detection_out(*, session: Session, detection: Detection, user: User) -> Dete
         metrics=detection.metrics,
         auto_verdict=detection.auto_verdict,
         acceptance_margin=None if margin is None or not math.isfinite(margin) else margin,
-        near_boundary=near,
-        queue_reason=_queue_reason(detection, near, count, policy, note),
+        near_boundary=detection.near_boundary,
+        queue_reason=_queue_reason(detection, count, policy, note),
         consensus=visible_consensus(detection.consensus, user=user, judged=mine is not None),
         verdict_count=count,
         has_score_map_left=detection.score_map_left_path is not None,
         has_score_map_right=detection.score_map_right_path is not None,
         residual=None if residual is None else ResidualOut.model_validate(residual),
         my_verdict=None if mine is None else mine.verdict,
-        reviews=[review_out(r) for r in reviews] if reviews else None,
-        rig=dataset.rig.name if dataset is not None else "",
-        dataset=dataset.name if dataset is not None else "",
-        model_set=model_set.name if model_set is not None else "",
-        model_set_version=model_set.version if model_set is not None else 1,
+        reviews=[review_out(r) for r in visible] if visible else None,
+        rig=rig,
+        dataset=dataset,
+        model_set=model_set,
+        model_set_version=version,
         checks=checks,
         rejected_by=_rejected_by(detection, checks),
     )
+
+
+def detection_outs(
+    *, session: Session, detections: Sequence[Detection], user: User
+) -> list[DetectionOut]:
+    """The API views of a page of detections (as :func:`detection_out`), read in batches."""
+    if not detections:
+        return []
+    context = _context(session, detections)
+    return [_out(d, user, context) for d in detections]
+
+
+def detection_out(*, session: Session, detection: Detection, user: User) -> DetectionOut:
+    """The API view of a detection, with the reviews ``user`` may see (blind mode)."""
+    return detection_outs(session=session, detections=[detection], user=user)[0]
 
 
 def fine_score_map_path(coarse: Path) -> Path:

@@ -28,6 +28,7 @@ from app.models import (
 )
 from app.services.carry_over import carry_over_verdicts
 from app.services.consistency import judge_epipolar
+from app.services.suspicion import refresh_suspicion
 from kvres_core.geometry.residuals import summarize
 
 __all__ = ["ORIENTATION_FIELDS", "finish_detect", "plan_detect", "store_detect"]
@@ -220,6 +221,7 @@ def store_detect(
         if d.get("residual") is not None
     ]
     upsert(session, Residual, residuals, keys=("detection_id",), update=_RESIDUAL_FIELDS)
+    refresh_suspicion(session=session, detection_ids=ids.values())
     orientations = [
         {"detection_id": ids[d["fiducial"]], **d["orientation"]}
         for d in outcome["detections"]

@@ -60,6 +60,7 @@ MODULES = [
     "app.services.summary",
     "app.services.trend",
     "app.services.queue_checks",
+    "app.services.suspicion",
     "app.services.simulate",
     "app.web.api_docs",
     "app.web.pages",

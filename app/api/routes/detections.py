@@ -20,9 +20,11 @@ from app.api.deps import (
 from app.core.errors import AppError
 from app.schemas import DetectionOut
 from app.services.detections import (
+    Cursor,
     MetricRange,
     QueueFilter,
     detection_out,
+    detection_outs,
     queue_page,
     queue_position,
     score_map,
@@ -32,6 +34,7 @@ from app.services.queue_checks import check_queue_filter
 router = APIRouter(prefix="/detections", tags=["detections"])
 
 TOTAL_HEADER = "X-Total-Count"
+CURSOR_HEADER = "X-Next-Cursor"
 
 
 class QueuePositionOut(BaseModel):
@@ -99,17 +102,41 @@ def read_detections(
     user: CurrentUser,
     filters: QueueFilterDep,
     response: Response,
+    cursor: Annotated[
+        str | None, Query(description="the X-Next-Cursor of the previous page")
+    ] = None,
     offset: CountQuery = 0,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
 ) -> list[DetectionOut]:
     """Detections, most suspect first; ``queue=true`` keeps those that need the user's verdict
     (they lack the verdicts the review policy asks for and the user has not judged them).
 
-    The length of the whole queue is in the ``X-Total-Count`` header; page with ``offset``.
+    Page with ``cursor``: each page but the last gives the next one's in the ``X-Next-Cursor``
+    header; a verdict given meanwhile moves no row of the pages to come. The first page (no
+    cursor) has the length of the whole queue in ``X-Total-Count``. ``offset`` still skips
+    rows (after the cursor, if any), slower on long queues.
     """
-    found, total = queue_page(session=session, filters=filters, offset=offset, limit=limit)
-    response.headers[TOTAL_HEADER] = str(total)
-    return [detection_out(session=session, detection=d, user=user) for d in found]
+    after = None
+    if cursor:
+        try:
+            after = Cursor.decode(cursor)
+        except ValueError:
+            raise AppError(
+                "bad_filter", field="cursor", rule="must be an X-Next-Cursor", value=cursor
+            ) from None
+    page = queue_page(
+        session=session,
+        filters=filters,
+        limit=limit,
+        cursor=after,
+        offset=offset,
+        count=after is None,
+    )
+    if page.total is not None:
+        response.headers[TOTAL_HEADER] = str(page.total)
+    if page.next_cursor is not None:
+        response.headers[CURSOR_HEADER] = page.next_cursor
+    return detection_outs(session=session, detections=page.detections, user=user)
 
 
 @router.get("/position")
