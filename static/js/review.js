@@ -23,7 +23,7 @@
   const $ = (id) => document.getElementById(id);
   const me = ($("username") || {}).textContent || "";
   const state = {
-    filters: {}, total: 0, rows: [], more: null, saving: new Set(), index: -1, shown: null, seq: 0,
+    filters: {}, total: 0, rows: [], cursor: null, more: null, saving: new Set(), index: -1, shown: null, seq: 0,
     cache: new Map(), undo: [], view: { z: 1, cx: 0, cy: 0 }, size: [1024, 1024], overlays: true,
   };
   /* Drawers of the overlay layer, each (layer, overlay, detection, side); another may be added. */
@@ -84,25 +84,28 @@
 
   // --- the queue (paged) -------------------------------------------------------------------
   // The list is a snapshot in the order it was first given: judged rows stay in it (marked), so
-  // J/K and "n of N" keep their meaning. The server's queue shrinks as verdicts take rows out of
-  // it, so the next page starts that many rows earlier, and rows already listed are skipped.
+  // J/K and "n of N" keep their meaning, and a verdict changes its row in place (no reload).
+  // Pages follow the server's cursor (X-Next-Cursor: the rank of the last row listed), so rows
+  // that verdicts take out of the server's queue shift nothing; rows listed already are skipped.
   function loadMore() {
     if (!state.more) {
       state.more = (async () => {
+        if (state.rows.length && !state.cursor) return 0; // the end was reached
         await Promise.allSettled([...state.saving]); // the server's queue reflects every verdict
-        let offset = Math.max(0, state.rows.length - state.rows.filter((r) => r.judgedHere).length);
         for (;;) {
           let total = null;
-          const rows = await api("/detections" + query({ ...state.filters, offset, limit: PAGE }), {
-            onResponse: (r) => { total = r.headers.get("X-Total-Count"); },
+          let next = null;
+          const page = { ...state.filters, limit: PAGE, ...(state.cursor ? { cursor: state.cursor } : {}) };
+          const rows = await api("/detections" + query(page), {
+            onResponse: (r) => { total = r.headers.get("X-Total-Count"); next = r.headers.get("X-Next-Cursor"); },
           });
           const listed = new Set(state.rows.map((r) => r.id));
           const fresh = rows.filter((r) => !listed.has(r.id));
           if (!state.rows.length) state.total = Number(total);
           state.rows.push(...fresh);
-          if (!fresh.length && rows.length < PAGE) state.total = state.rows.length; // the end
-          if (fresh.length || rows.length < PAGE) { renderQueue(); return fresh.length; }
-          offset += rows.length; // only rows listed already: look further
+          state.cursor = next;
+          if (!next) state.total = state.rows.length; // the end
+          if (fresh.length || !next) { renderQueue(); return fresh.length; }
         }
       })().finally(() => { state.more = null; });
     }
@@ -117,7 +120,7 @@
   }
 
   async function loadQueue() {
-    state.rows = []; state.total = 0; state.more = null;
+    state.rows = []; state.total = 0; state.more = null; state.cursor = null;
     try {
       await loadMore();
       showFilterError(null);
