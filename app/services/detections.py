@@ -444,9 +444,9 @@ def _carry_over_notes(
             twins[(other.pose_id, other.fiducial)].append(other)
     missing = {o.model_set_id for group in twins.values() for o in group} - set(model_sets)
     if missing:
-        query = select(CameraModelSet.id, CameraModelSet.name, CameraModelSet.version)
+        names = select(CameraModelSet.id, CameraModelSet.name, CameraModelSet.version)
         for chunk in _chunks(list(missing)):
-            for id_, name, version in session.execute(query.where(CameraModelSet.id.in_(chunk))):
+            for id_, name, version in session.execute(names.where(CameraModelSet.id.in_(chunk))):
                 model_sets[id_] = (name, version)
     for d in unjudged:
         others = [o for o in twins.get((d.pose_id, d.fiducial), []) if o.id != d.id]
@@ -479,14 +479,14 @@ def _context(session: Session, detections: Sequence[Detection]) -> _Context:
             reviews[review.detection_id].append(review)
     dataset_ids = {d.pose.dataset_id for d in detections}
     datasets: dict[int, tuple[str, str]] = {}
-    query = select(Dataset.id, Dataset.name, Rig.name).join(Rig, Rig.id == Dataset.rig_id)
+    named = select(Dataset.id, Dataset.name, Rig.name).join(Rig, Rig.id == Dataset.rig_id)
     for chunk in _chunks(list(dataset_ids)):
-        for id_, name, rig in session.execute(query.where(Dataset.id.in_(chunk))):
+        for id_, name, rig in session.execute(named.where(Dataset.id.in_(chunk))):
             datasets[id_] = (name, rig)
     model_sets: dict[int, tuple[str, int]] = {}
-    query = select(CameraModelSet.id, CameraModelSet.name, CameraModelSet.version)
+    versions = select(CameraModelSet.id, CameraModelSet.name, CameraModelSet.version)
     for chunk in _chunks([d.model_set_id for d in detections]):
-        for id_, name, version in session.execute(query.where(CameraModelSet.id.in_(chunk))):
+        for id_, name, version in session.execute(versions.where(CameraModelSet.id.in_(chunk))):
             model_sets[id_] = (name, version)
     notes = _carry_over_notes(session, detections, reviews, model_sets)
     return _Context(

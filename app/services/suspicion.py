@@ -28,9 +28,9 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
-from typing import Any
+from typing import Any, cast
 
-from sqlalchemy import Connection, bindparam, event, func, select, update
+from sqlalchemy import Connection, Table, bindparam, event, func, select, update
 from sqlalchemy.orm import Session, UOWTransaction
 
 from app.models import Detection, Residual, Review
@@ -182,9 +182,10 @@ _ROWS = (
     .outerjoin(Residual, Residual.detection_id == Detection.id)
 )
 
+_DETECTIONS = cast(Table, Detection.__table__)
 _UPDATE = (
-    update(Detection.__table__)
-    .where(Detection.__table__.c.id == bindparam("detection_id"))
+    update(_DETECTIONS)
+    .where(_DETECTIONS.c.id == bindparam("detection_id"))
     .values(
         suspicion_tier=bindparam("tier"),
         suspicion_key=bindparam("key"),
@@ -235,13 +236,10 @@ def backfill_suspicion(connection: Connection, *, after_id: int = 0, batch: int 
             break
         _store(connection, rows)
         last = rows[-1].id
-    counts = (
-        select(func.count())
-        .where(Review.__table__.c.detection_id == Detection.__table__.c.id)
-        .scalar_subquery()
+    counts = select(func.count()).where(Review.detection_id == _DETECTIONS.c.id).scalar_subquery()
+    connection.execute(
+        update(_DETECTIONS).where(_DETECTIONS.c.id > after_id).values(verdict_count=counts)
     )
-    table = Detection.__table__
-    connection.execute(update(table).where(table.c.id > after_id).values(verdict_count=counts))
 
 
 def _residuals(
