@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 from sqlalchemy import Select, and_, exists, false, func, not_, or_, select, true, tuple_
-from sqlalchemy.orm import Session, contains_eager, joinedload
+from sqlalchemy.orm import Session, contains_eager, defer, joinedload
 
 from app.models import (
     CameraModelSet,
@@ -258,7 +258,14 @@ def _rows_query(filters: QueueFilter, cursor: Cursor | None) -> Select[Any]:
         select(Detection)
         .join(Pose, Pose.id == Detection.pose_id)
         .outerjoin(Residual, Residual.detection_id == Detection.id)
-        .options(contains_eager(Detection.pose), contains_eager(Detection.residual))
+        .options(
+            # Only what the API view shows: the poses' joint angles and extras stay unread.
+            contains_eager(Detection.pose).load_only(
+                Pose.dataset_id, Pose.pose_key, Pose.sol, Pose.resolution, Pose.data_set
+            ),
+            contains_eager(Detection.residual),
+            defer(Detection.detector_config),
+        )
     )
     query = _where(query, filters, residual_joined=True)
     return _after(query, cursor).order_by(*_RANK)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, Query, Response
-from pydantic import BaseModel
+from pydantic import BaseModel, TypeAdapter
 
 from app.api.deps import (
     CountQuery,
@@ -96,18 +96,20 @@ def queue_filter(
 QueueFilterDep = Annotated[QueueFilter, Depends(queue_filter)]
 
 
-@router.get("")
+_PAGE = TypeAdapter(list[DetectionOut])
+
+
+@router.get("", response_model=list[DetectionOut])
 def read_detections(
     session: SessionDep,
     user: CurrentUser,
     filters: QueueFilterDep,
-    response: Response,
     cursor: Annotated[
         str | None, Query(description="the X-Next-Cursor of the previous page")
     ] = None,
     offset: CountQuery = 0,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
-) -> list[DetectionOut]:
+) -> Response:
     """Detections, most suspect first; ``queue=true`` keeps those that need the user's verdict
     (they lack the verdicts the review policy asks for and the user has not judged them).
 
@@ -132,11 +134,14 @@ def read_detections(
         offset=offset,
         count=after is None,
     )
+    headers = {}
     if page.total is not None:
-        response.headers[TOTAL_HEADER] = str(page.total)
+        headers[TOTAL_HEADER] = str(page.total)
     if page.next_cursor is not None:
-        response.headers[CURSOR_HEADER] = page.next_cursor
-    return detection_outs(session=session, detections=page.detections, user=user)
+        headers[CURSOR_HEADER] = page.next_cursor
+    rows = detection_outs(session=session, detections=page.detections, user=user)
+    # Built and checked once here: returned as a model list, FastAPI would validate it again.
+    return Response(_PAGE.dump_json(rows), media_type="application/json", headers=headers)
 
 
 @router.get("/position")
