@@ -99,7 +99,24 @@ QueueFilterDep = Annotated[QueueFilter, Depends(queue_filter)]
 _PAGE = TypeAdapter(list[DetectionOut])
 
 
-@router.get("", response_model=list[DetectionOut])
+@router.get(
+    "",
+    response_model=list[DetectionOut],
+    responses={
+        200: {
+            "headers": {
+                TOTAL_HEADER: {
+                    "description": "length of the whole queue (first page only)",
+                    "schema": {"type": "integer"},
+                },
+                CURSOR_HEADER: {
+                    "description": "the cursor of the next page (absent on the last)",
+                    "schema": {"type": "string"},
+                },
+            }
+        }
+    },
+)
 def read_detections(
     session: SessionDep,
     user: CurrentUser,
