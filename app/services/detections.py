@@ -149,7 +149,14 @@ class Cursor:
             tier, key, id_ = json.loads(raw)
         except (binascii.Error, ValueError, TypeError, UnicodeDecodeError):
             raise ValueError(f"cursor must be a cursor the queue gave, got {text!r}") from None
-        if not (isinstance(tier, int) and isinstance(key, int | float) and isinstance(id_, int)):
+        if not (
+            isinstance(tier, int)
+            and isinstance(key, int | float)
+            and isinstance(id_, int)
+            and abs(tier) < 2**15
+            and abs(id_) < 2**63
+            and math.isfinite(key)
+        ):
             raise ValueError(f"cursor must be a cursor the queue gave, got {text!r}")
         return cls(tier, float(key), id_)
 
