@@ -19,31 +19,33 @@ depends_on: str | Sequence[str] | None = None
 
 
 def upgrade() -> None:
-    with op.batch_alter_table("detection", schema=None) as batch_op:
-        batch_op.add_column(
-            sa.Column("suspicion_tier", sa.SmallInteger(), nullable=False, server_default="3")
-        )
-        batch_op.add_column(
-            sa.Column("suspicion_key", sa.Float(), nullable=False, server_default="1e300")
-        )
-        batch_op.add_column(
-            sa.Column("near_boundary", sa.Boolean(), nullable=False, server_default=sa.false())
-        )
-        batch_op.add_column(
-            sa.Column("verdict_count", sa.Integer(), nullable=False, server_default="0")
-        )
-        batch_op.create_index(
-            "ix_detection_queue", ["suspicion_tier", "suspicion_key", "id"], unique=False
-        )
-        batch_op.create_index(
-            "ix_detection_model_set_queue",
-            ["model_set_id", "suspicion_tier", "suspicion_key", "id"],
-            unique=False,
-        )
-    with op.batch_alter_table("pose", schema=None) as batch_op:
-        batch_op.create_index("ix_pose_sol", ["sol"], unique=False)
-        batch_op.create_index("ix_pose_resolution", ["resolution"], unique=False)
-        batch_op.create_index("ix_pose_data_set", ["data_set"], unique=False)
+    # Plain ADD COLUMN, not a batch (copy-and-move) table: on SQLite dropping the old detection
+    # table would cascade to its residuals and reviews.
+    op.add_column(
+        "detection",
+        sa.Column("suspicion_tier", sa.SmallInteger(), nullable=False, server_default="3"),
+    )
+    op.add_column(
+        "detection",
+        sa.Column("suspicion_key", sa.Float(), nullable=False, server_default="1e300"),
+    )
+    op.add_column(
+        "detection",
+        sa.Column("near_boundary", sa.Boolean(), nullable=False, server_default=sa.false()),
+    )
+    op.add_column(
+        "detection",
+        sa.Column("verdict_count", sa.Integer(), nullable=False, server_default="0"),
+    )
+    op.create_index("ix_detection_queue", "detection", ["suspicion_tier", "suspicion_key", "id"])
+    op.create_index(
+        "ix_detection_model_set_queue",
+        "detection",
+        ["model_set_id", "suspicion_tier", "suspicion_key", "id"],
+    )
+    op.create_index("ix_pose_sol", "pose", ["sol"])
+    op.create_index("ix_pose_resolution", "pose", ["resolution"])
+    op.create_index("ix_pose_data_set", "pose", ["data_set"])
     # The rank of the rows already there (it reads the shipped acceptance rule, in Python).
     from app.services.suspicion import backfill_suspicion
 
@@ -51,14 +53,11 @@ def upgrade() -> None:
 
 
 def downgrade() -> None:
-    with op.batch_alter_table("pose", schema=None) as batch_op:
-        batch_op.drop_index("ix_pose_data_set")
-        batch_op.drop_index("ix_pose_resolution")
-        batch_op.drop_index("ix_pose_sol")
-    with op.batch_alter_table("detection", schema=None) as batch_op:
-        batch_op.drop_index("ix_detection_model_set_queue")
-        batch_op.drop_index("ix_detection_queue")
-        batch_op.drop_column("verdict_count")
-        batch_op.drop_column("near_boundary")
-        batch_op.drop_column("suspicion_key")
-        batch_op.drop_column("suspicion_tier")
+    op.drop_index("ix_pose_data_set", table_name="pose")
+    op.drop_index("ix_pose_resolution", table_name="pose")
+    op.drop_index("ix_pose_sol", table_name="pose")
+    op.drop_index("ix_detection_model_set_queue", table_name="detection")
+    op.drop_index("ix_detection_queue", table_name="detection")
+    # DROP COLUMN itself (SQLite >= 3.35), not a batch copy: that would cascade as above.
+    for column in ("verdict_count", "near_boundary", "suspicion_key", "suspicion_tier"):
+        op.execute(f"ALTER TABLE detection DROP COLUMN {column}")

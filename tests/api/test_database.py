@@ -44,3 +44,97 @@ def test_models_and_migrations_do_not_drift(tmp_path: Path) -> None:
     url = f"sqlite:///{tmp_path / 'db.sqlite3'}"
     upgrade_database(url)
     command.check(alembic_config(url))  # raises when autogenerate would find a change
+
+
+def test_migration_0003_ranks_the_detections_already_stored(tmp_path: Path) -> None:
+    url = f"sqlite:///{tmp_path / 'db.sqlite3'}"
+    from alembic import command
+
+    from app.core.db import alembic_config
+
+    upgrade_database(url, "0002_i15_orientation")
+    engine = make_engine(url)
+    rows = [  # (residual mm or None, auto verdict, metrics JSON, verdicts)
+        (12.0, "accepted", "{}", 1),
+        (3.0, "rejected", '{"acceptance_margin": -0.1}', 0),
+        (None, "rejected", '{"acceptance_margin": -0.9}', 2),
+        (4.0, "accepted", "{}", 0),
+    ]
+    with engine.begin() as c:
+        c.execute(
+            text("INSERT INTO rig (id, name, description, created_at) VALUES (1, 'r', '', 0)")
+        )
+        c.execute(
+            text(
+                "INSERT INTO camera_model_set (id, rig_id, name, version, digest, provenance,"
+                " created_at) VALUES (1, 1, 'm', 1, 'd', '', 0)"
+            )
+        )
+        c.execute(
+            text(
+                "INSERT INTO dataset (id, name, rig_id, source_format, source_path, description,"
+                " spec_mm, image_width, image_height, fiducials, meta_extra, created_at)"
+                " VALUES (1, 'ds', 1, 'v1', '/x', '', 10, 8, 8, '[]', '{}', 0)"
+            )
+        )
+        for user in (1, 2):
+            c.execute(
+                text(
+                    "INSERT INTO user (id, username, password_hash, role, is_active, created_at)"
+                    f" VALUES ({user}, 'u{user}', 'h', 'reviewer', 1, 0)"
+                )
+            )
+        for i, (mm, verdict, metrics, verdicts) in enumerate(rows, start=1):
+            c.execute(
+                text(
+                    "INSERT INTO pose (id, dataset_id, pose_key, sol, resolution,"
+                    " joint_angles_rad, measurements, extra)"
+                    f" VALUES ({i}, 1, 'p{i}', {i}, 'full', '[]', '[]', '{{}}')"
+                )
+            )
+            c.execute(
+                text(
+                    "INSERT INTO detection (id, pose_id, model_set_id, fiducial, ok, reason,"
+                    " metrics, auto_verdict, detector_config, consensus, created_at)"
+                    f" VALUES ({i}, {i}, 1, 'f', 1, '', :metrics, :verdict, '{{}}',"
+                    " 'unreviewed', 0)"
+                ),
+                {"metrics": metrics, "verdict": verdict},
+            )
+            if mm is not None:
+                c.execute(
+                    text(
+                        "INSERT INTO residual (detection_id, vision_m, kinematic_m, residual_m,"
+                        f" residual_mm, over_spec) VALUES ({i}, '[]', '[]', '[]', {mm}, {mm > 10})"
+                    )
+                )
+            for user in range(1, verdicts + 1):
+                c.execute(
+                    text(
+                        "INSERT INTO review (detection_id, user_id, verdict, comment, version,"
+                        f" created_at, updated_at) VALUES ({i}, {user}, 'found', '', 1, 0, 0)"
+                    )
+                )
+    upgrade_database(url)
+    with engine.connect() as c:
+        ranked = c.execute(
+            text(
+                "SELECT id, suspicion_tier, suspicion_key, near_boundary, verdict_count"
+                " FROM detection ORDER BY suspicion_tier, suspicion_key, id"
+            )
+        ).all()
+    assert [tuple(r) for r in ranked] == [
+        (1, 0, -12.0, 0, 1),
+        (2, 1, 0.1, 1, 0),
+        (3, 2, 1.0e300, 0, 2),
+        (4, 3, -4.0, 0, 0),
+    ]
+    command.downgrade(alembic_config(url), "0002_i15_orientation")
+    with engine.connect() as c:
+        kept = [
+            c.execute(text(f"SELECT count(*) FROM {t}")).scalar() for t in ("residual", "review")
+        ]
+        columns = {column["name"] for column in inspect(c).get_columns("detection")}
+    engine.dispose()
+    assert kept == [3, 3]
+    assert "suspicion_tier" not in columns
