@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, Query, Response
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, TypeAdapter
 
 from app.analysis_schemas import ScoreMapOut
 from app.api.deps import (
@@ -18,9 +18,11 @@ from app.api.deps import (
 from app.core.errors import AppError
 from app.schemas import MAX_INT, DetectionOut
 from app.services.detections import (
+    Cursor,
     MetricRange,
     QueueFilter,
     detection_out,
+    detection_outs,
     queue_page,
     queue_position,
     score_map,
@@ -30,6 +32,7 @@ from app.services.queue_checks import check_queue_filter
 router = APIRouter(prefix="/detections", tags=["detections"])
 
 TOTAL_HEADER = "X-Total-Count"
+CURSOR_HEADER = "X-Next-Cursor"
 
 
 class QueuePositionOut(BaseModel):
@@ -70,8 +73,10 @@ class QueueQuery(BaseModel):
 
 
 class QueuePageQuery(BaseModel):
-    """A page of the queue: ``limit`` detections from ``offset`` (0-based)."""
+    """A page of the queue: ``limit`` detections after ``cursor`` (the previous page's
+    ``X-Next-Cursor``), skipping ``offset`` more (0-based; slower on long queues)."""
 
+    cursor: str | None = Field(None, description="the X-Next-Cursor of the previous page")
     offset: int = Field(0, ge=0, le=MAX_INT)
     limit: int = Field(100, ge=1, le=1000)
 
@@ -111,24 +116,65 @@ QueueFilterDep = Annotated[QueueFilter, Depends(queue_filter)]
 QueuePageDep = Annotated[QueuePageQuery, Query()]
 
 
-@router.get("")
+_PAGE = TypeAdapter(list[DetectionOut])
+
+
+@router.get(
+    "",
+    response_model=list[DetectionOut],
+    responses={
+        200: {
+            "headers": {
+                TOTAL_HEADER: {
+                    "description": "length of the whole queue (first page only)",
+                    "schema": {"type": "integer"},
+                },
+                CURSOR_HEADER: {
+                    "description": "the cursor of the next page (absent on the last)",
+                    "schema": {"type": "string"},
+                },
+            }
+        }
+    },
+)
 def read_detections(
     session: SessionDep,
     user: CurrentUser,
     filters: QueueFilterDep,
     page: QueuePageDep,
-    response: Response,
-) -> list[DetectionOut]:
+) -> Response:
     """Detections, most suspect first; ``queue=true`` keeps those that need the user's verdict
     (they lack the verdicts the review policy asks for and the user has not judged them).
 
-    The length of the whole queue is in the ``X-Total-Count`` header; page with ``offset``.
+    Page with ``cursor``: each page but the last gives the next one's in the ``X-Next-Cursor``
+    header; a verdict given meanwhile moves no row of the pages to come. The first page (no
+    cursor) has the length of the whole queue in ``X-Total-Count``. ``offset`` still skips
+    rows (after the cursor, if any), slower on long queues.
     """
-    found, total = queue_page(
-        session=session, filters=filters, offset=page.offset, limit=page.limit
+    after = None
+    if page.cursor:
+        try:
+            after = Cursor.decode(page.cursor)
+        except ValueError:
+            raise AppError(
+                "bad_filter", field="cursor", rule="must be an X-Next-Cursor", value=page.cursor
+            ) from None
+    found = queue_page(
+        session=session,
+        filters=filters,
+        limit=page.limit,
+        cursor=after,
+        offset=page.offset,
+        count=after is None,
     )
-    response.headers[TOTAL_HEADER] = str(total)
-    return [detection_out(session=session, detection=d, user=user) for d in found]
+    headers = {}
+    if found.total is not None:
+        headers[TOTAL_HEADER] = str(found.total)
+    if found.next_cursor is not None:
+        headers[CURSOR_HEADER] = found.next_cursor
+    rows = detection_outs(session=session, detections=found.detections, user=user)
+    # Built and checked once here: returned as a model list, FastAPI would validate it again.
+    return Response(_PAGE.dump_json(rows), media_type="application/json", headers=headers)
 
 
 @router.get("/position")
