@@ -116,7 +116,9 @@ def test_queue_query_parameters_come_from_its_models(openapi: dict[str, Any]) ->
     def names(path: str) -> list[str]:
         return [p["name"] for p in openapi["paths"][path]["get"]["parameters"]]
 
-    assert sorted(names("/api/v1/detections")) == sorted([*QUEUE_FILTERS, "offset", "limit"])
+    assert sorted(names("/api/v1/detections")) == sorted(
+        [*QUEUE_FILTERS, "cursor", "offset", "limit"]
+    )
     assert sorted(names("/api/v1/detections/position")) == sorted([*QUEUE_FILTERS, "detection_id"])
     metric = next(
         p
