@@ -149,3 +149,46 @@ def test_migration_0003_ranks_the_detections_already_stored(tmp_path: Path) -> N
     engine.dispose()
     assert kept == [3, 3]
     assert "suspicion_tier" not in columns
+
+
+def test_upgrading_a_database_with_reviews_keeps_every_row(tmp_path: Path) -> None:
+    """SQLite alters a table by copying it: with foreign keys on, dropping the old copy would
+    cascade to the rows that point at it (a review's history, a detection's residual)."""
+    url = f"sqlite:///{tmp_path / 'db.sqlite3'}"
+    upgrade_database(url, "0001")
+    engine = make_engine(url)
+    with engine.begin() as c:
+        for statement in (
+            "INSERT INTO rig (id, name, description, created_at) VALUES (1, 'r', '', 0)",
+            "INSERT INTO camera_model_set (id, rig_id, name, version, digest, provenance,"
+            " created_at) VALUES (1, 1, 'm', 1, 'd', '', 0)",
+            "INSERT INTO dataset (id, name, rig_id, source_format, source_path, description,"
+            " spec_mm, image_width, image_height, fiducials, meta_extra, created_at)"
+            " VALUES (1, 'ds', 1, 'v1', '/x', '', 10, 8, 8, '[]', '{}', 0)",
+            "INSERT INTO user (id, username, password_hash, role, is_active, created_at)"
+            " VALUES (1, 'u1', 'h', 'reviewer', 1, 0)",
+            "INSERT INTO pose (id, dataset_id, pose_key, sol, resolution, joint_angles_rad,"
+            " measurements, extra) VALUES (1, 1, 'p1', 1, 'full', '[]', '[]', '{}')",
+            "INSERT INTO detection (id, pose_id, model_set_id, fiducial, ok, reason, metrics,"
+            " auto_verdict, detector_config, created_at)"
+            " VALUES (1, 1, 1, 'f', 1, '', '{}', 'accepted', '{}', 0)",
+            "INSERT INTO residual (detection_id, vision_m, kinematic_m, residual_m, residual_mm,"
+            " over_spec) VALUES (1, '[]', '[]', '[]', 12.0, 1)",
+            "INSERT INTO review (id, detection_id, user_id, verdict, comment, version,"
+            " created_at, updated_at) VALUES (1, 1, 1, 'found', 'first', 2, 0, 0)",
+            "INSERT INTO review_event (review_id, detection_id, user_id, version, verdict,"
+            " comment, created_at) VALUES (1, 1, 1, 1, 'not_found', '', 0)",
+            "INSERT INTO review_event (review_id, detection_id, user_id, version, verdict,"
+            " comment, created_at) VALUES (1, 1, 1, 2, 'found', 'first', 0)",
+        ):
+            c.execute(text(statement))
+    upgrade_database(url)
+    tables = ("detection", "residual", "review", "review_event")
+    with engine.connect() as c:
+        counts = [c.execute(text(f"SELECT count(*) FROM {t}")).scalar() for t in tables]
+        problems = c.execute(text("PRAGMA foreign_key_check")).all()
+        enforced = c.execute(text("PRAGMA foreign_keys")).scalar()
+    engine.dispose()
+    assert counts == [1, 1, 1, 2]
+    assert problems == []
+    assert enforced == 1
