@@ -201,18 +201,7 @@ def _queue_refits(
             if dataset is None or model_set is None:
                 continue
             for name, window in DEMO_REFITS:
-                params: dict[str, Any] = {
-                    "subset": subset,
-                    "weights": "unity",
-                    "loss": "linear",
-                    "name": name,
-                    "sol_min": None,
-                    "sol_max": None,
-                    "data_sets": None,
-                    "resolution": None,
-                    "target_m": None,
-                    **window,
-                }
+                params: dict[str, Any] = {"subset": subset, "name": name, **window}
                 try:
                     job = start_refit(
                         session=session,

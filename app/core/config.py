@@ -94,7 +94,7 @@ class Settings(BaseSettings):
     worker_paths: str | None = None
     run_jobs: bool = True
     job_poll_interval_s: float = Field(default=0.5, gt=0)
-    pipeline: str = "app.services.pipeline:safe_process_pose"
+    pipeline: str = "app.services.pipeline:safe_detect_pose_request"
     max_concurrent_requests: int = Field(default=8, ge=1, le=1000)
     request_queue_timeout_s: float = Field(default=5.0, ge=0)
     max_image_pixels: int = Field(default=40_000_000, ge=1)

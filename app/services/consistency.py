@@ -18,7 +18,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.models import CameraModelSet, Dataset, Detection, Pose
-from app.services.refit import core_model_set
+from app.services.model_sets import core_model_set
 from kvres_core.detection.acceptance import BATCH_METRICS, AcceptanceRule
 from kvres_core.geometry.epipolar import epipolar_departures
 from kvres_core.pipeline import default_rule

@@ -7,7 +7,7 @@ stored texts, calls :func:`kvres_core.diagnosis.diagnose.diagnose` (its own seed
 split), and returns the report's ``diagnosis`` section, the
 residual structure (residuals against every factor, quiver fields, 3D components; nominal and
 extended) and the extended model as texts. The document is written to
-``DATA_DIR/diagnoses/job_ID.json``; :func:`save_extended_model` stores the extended model as a
+``DATA_DIR/diagnoses/job_ID.json``; :func:`store_extended_model` stores the extended model as a
 new arm model and/or camera model set of the dataset's rig, selectable wherever a model set is.
 """
 
@@ -32,7 +32,13 @@ from app.models import (
     Pose,
 )
 from app.services.export import export_rows
-from app.services.model_sets import content_digest, link_model_set, store_model_set
+from app.services.model_sets import (
+    content_digest,
+    link_model_set,
+    model_set_from_texts,
+    model_texts,
+    store_model_set,
+)
 from app.services.orientation import orientation_observation, orientation_rows_of
 from kvres_core.arm.kinematics import arm_from_dict, arm_to_dict
 from kvres_core.camera import CAHV, CAHVOR, CAHVORE, format_model, parse_model
@@ -40,15 +46,14 @@ from kvres_core.detection.fiducials import fiducials_from_json
 from kvres_core.diagnosis.diagnose import diagnose
 from kvres_core.diagnosis.measurements import Measurements
 from kvres_core.diagnosis.results import DatasetDiagnosis, diagnosis_section, structure_data
-from kvres_core.io.dataset import ModelSet
 
 __all__ = [
     "diagnosis_document",
     "finish_diagnose",
     "plan_diagnose",
     "run_diagnosis",
-    "save_extended_model",
     "store_diagnose",
+    "store_extended_model",
 ]
 
 
@@ -110,9 +115,6 @@ def plan_diagnose(session: Session, job: Job, context: JobContext) -> Plan:
                 "uv_right": [row["right_sample"], row["right_line"]],
             }
         )
-    models: dict[str, dict[str, str]] = {"full": {}, "half": {}}
-    for m in model_set.models:
-        models.setdefault(m.resolution, {})[m.camera] = m.model_text
     item = {
         "job_id": job.id,
         "dataset_id": dataset.id,
@@ -120,7 +122,7 @@ def plan_diagnose(session: Session, job: Job, context: JobContext) -> Plan:
         "model_set_id": model_set.id,
         "arm": arm.arm_json,
         "fiducials": dataset.fiducials,
-        "models": models,
+        "models": model_texts(model_set),
         "spec_mm": dataset.spec_mm,
         "rows": measured,
     }
@@ -156,15 +158,7 @@ def run_diagnosis(item: dict[str, Any]) -> dict[str, Any]:
     """Job work function: the diagnosis document of one item (plain data in and out)."""
     arm = arm_from_dict(item["arm"], where="arm model")
     fiducials = fiducials_from_json(item["fiducials"], file="dataset")
-    full, half = item["models"]["full"], item["models"].get("half", {})
-    left = parse_model(full["left"], where="left model")
-    right = parse_model(full["right"], where="right model")
-    halves = (
-        (parse_model(half["left"], where="half left"), parse_model(half["right"], where="half"))
-        if "left" in half and "right" in half
-        else (None, None)
-    )
-    cams = ModelSet(item["model_set"], left, right, *halves)
+    cams = model_set_from_texts(item["model_set"], item["models"])
     rows = item["rows"]
     if len(rows) == 0:
         return {"ok": False, "reason": "no accepted detection to diagnose", "rows": 0}
@@ -243,7 +237,7 @@ def diagnosis_document(*, data_dir: Path, job: Job) -> dict[str, Any]:
     return document
 
 
-def save_extended_model(
+def store_extended_model(
     *, session: Session, data_dir: Path, job: Job, name: str | None = None
 ) -> dict[str, Any]:
     """Store the extended model of a diagnose job as a new arm model and/or model set.

@@ -17,8 +17,53 @@ from sqlalchemy.orm import Session
 
 from app.core.db import upsert
 from app.models import CameraModel, CameraModelSet, DatasetModelSet
+from kvres_core.camera import parse_model
+from kvres_core.io.dataset import ModelSet
 
-__all__ = ["content_digest", "link_model_set", "store_model_set"]
+__all__ = [
+    "content_digest",
+    "core_model_set",
+    "link_model_set",
+    "model_set_from_texts",
+    "model_texts",
+    "store_model_set",
+]
+
+ModelTexts = dict[str, dict[str, str]]
+
+
+def model_texts(model_set: CameraModelSet) -> ModelTexts:
+    """The set's JPL texts by resolution and camera, ``{"full": {"left", "right"}, "half": ...}``.
+
+    ``"half"`` is there only when both half-resolution models are explicit (stored, not
+    derived by scaling): as in a dataset folder's ``cameras/SET/half/`` (spec, "A dataset is a
+    folder"), a derived half model is made again from the full one, never read.
+    """
+    texts: ModelTexts = {"full": {}, "half": {}}
+    for m in model_set.models:
+        if m.resolution == "full" or not m.derived:
+            texts.setdefault(m.resolution, {})[m.camera] = m.model_text
+    if set(texts["half"]) != {"left", "right"}:
+        texts["half"] = {}
+    return texts
+
+
+def model_set_from_texts(name: str, texts: Mapping[str, Mapping[str, str]]) -> ModelSet:
+    """The :class:`~kvres_core.io.dataset.ModelSet` of :func:`model_texts` (explicit half
+    models kept, else derived)."""
+    full, half = texts["full"], texts.get("half") or {}
+    left = parse_model(full["left"], where=f"model set {name!r} left model")
+    right = parse_model(full["right"], where=f"model set {name!r} right model")
+    if "left" in half and "right" in half:
+        half_left = parse_model(half["left"], where=f"model set {name!r} half left model")
+        half_right = parse_model(half["right"], where=f"model set {name!r} half right model")
+        return ModelSet(name, left, right, half_left, half_right)
+    return ModelSet(name, left, right)
+
+
+def core_model_set(model_set: CameraModelSet) -> ModelSet:
+    """The stored set as a :class:`kvres_core.io.dataset.ModelSet` (explicit half models kept)."""
+    return model_set_from_texts(model_set.name, model_texts(model_set))
 
 
 def content_digest(document: Any) -> str:

@@ -1,6 +1,6 @@
 """The adapter between the detect job and the science: one pose in, its detections out.
 
-:func:`process_pose` is the function the detect job calls in its workers (the job names it
+:func:`detect_pose_request` is the function the detect job calls in its workers (the job names it
 by the ``KVRES_PIPELINE`` setting, ``module:function``, so a test or a later pipeline can
 stand in). Requests and outcomes are plain, picklable dictionaries:
 
@@ -60,13 +60,13 @@ from kvres_core.pipeline import process_pose as run_pose
 
 __all__ = [
     "DEFAULT_PIPELINE",
-    "process_pose",
+    "detect_pose_request",
     "resolve_pipeline",
     "run_pipeline",
-    "safe_process_pose",
+    "safe_detect_pose_request",
 ]
 
-DEFAULT_PIPELINE = "app.services.pipeline:safe_process_pose"
+DEFAULT_PIPELINE = "app.services.pipeline:safe_detect_pose_request"
 
 Outcome = dict[str, Any]
 
@@ -220,7 +220,7 @@ def _orientation(f: FiducialResult) -> dict[str, Any] | None:
     }
 
 
-def process_pose(request: dict[str, Any]) -> Outcome:
+def detect_pose_request(request: dict[str, Any]) -> Outcome:
     """Detect every fiducial of one pose in both images, triangulate, judge, residual."""
     urls: dict[Path, str] = {}
     pose, measurements, model_set = _inputs(request, urls)
@@ -247,9 +247,9 @@ def process_pose(request: dict[str, Any]) -> Outcome:
     return {"detections": [_detection(f, maps, config) for f in result.fiducials]}
 
 
-def safe_process_pose(request: dict[str, Any]) -> Outcome:
-    """:func:`process_pose`, with bad data (KVResError) turned into failed detections."""
+def safe_detect_pose_request(request: dict[str, Any]) -> Outcome:
+    """:func:`detect_pose_request`, with bad data (KVResError) turned into failed detections."""
     try:
-        return process_pose(request)
+        return detect_pose_request(request)
     except KVResError as exc:
         return {"error": str(exc), "detections": []}

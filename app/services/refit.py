@@ -35,23 +35,24 @@ from app.models import CameraModelSet, Dataset, DatasetModelSet, Job, Pose, User
 from app.services.audit import record_event
 from app.services.curated import Selection, curated_selection
 from app.services.jobs import create_job
-from app.services.model_sets import link_model_set, store_model_set
-from kvres_core.camera import CameraParametrisation, format_model, parse_model
-from kvres_core.hips import (
-    approach_weights,
-    refit_camera_models,
-    target_weights,
+from app.services.model_sets import (
+    core_model_set,
+    link_model_set,
+    model_set_from_texts,
+    model_texts,
+    store_model_set,
 )
+from app.services.refit_options import refit_weights
+from kvres_core.camera import CameraParametrisation, format_model
+from kvres_core.hips import refit_camera_models
 from kvres_core.hips.compare import compare_model_sets, evaluate_model_set, standard_windows, trend
 from kvres_core.hips.correspondences import Correspondences
 from kvres_core.io.dataset import ModelSet
 
 __all__ = [
-    "REFIT_SUBSETS",
-    "REFIT_WEIGHTS",
+    "DEFAULT_REFIT_PARAMS",
     "accepted_correspondences",
     "compare_sets",
-    "core_model_set",
     "finish_refit",
     "model_set_zip",
     "plan_refit",
@@ -60,8 +61,18 @@ __all__ = [
     "store_refit",
 ]
 
-REFIT_SUBSETS = ("pose", "pose+intrinsics", "all")
-REFIT_WEIGHTS = ("unity", "target", "approach")
+#: The refit options a caller leaves out (the defaults of ``kvres refit`` and the API).
+DEFAULT_REFIT_PARAMS: dict[str, Any] = {
+    "subset": "pose+intrinsics",
+    "weights": "unity",
+    "loss": "linear",
+    "name": "hips",
+    "sol_min": None,
+    "sol_max": None,
+    "data_sets": None,
+    "resolution": None,
+    "target_m": None,
+}
 
 
 def _clean(value: Any) -> Any:
@@ -75,17 +86,6 @@ def _clean(value: Any) -> Any:
     if isinstance(value, list | tuple):
         return [_clean(v) for v in value]
     return value
-
-
-def core_model_set(model_set: CameraModelSet) -> ModelSet:
-    """The stored set as a :class:`kvres_core.io.dataset.ModelSet` (explicit half models kept)."""
-    texts = {(m.resolution, m.camera): m for m in model_set.models}
-    left, right = (parse_model(texts[("full", side)].model_text) for side in ("left", "right"))
-    half = [texts.get(("half", side)) for side in ("left", "right")]
-    if all(h is not None and not h.derived for h in half):
-        half_left, half_right = (parse_model(h.model_text) for h in half if h is not None)
-        return ModelSet(model_set.name, left, right, half_left, half_right)
-    return ModelSet(model_set.name, left, right)
 
 
 # --- the data ----------------------------------------------------------------------------------
@@ -183,9 +183,11 @@ def start_refit(
     """Check the options and the data, then queue a refit job.
 
     ``params``: ``subset``, ``weights``, ``loss``, ``name``, ``target_m`` and the window
-    (``sol_min``, ``sol_max``, ``data_sets``, ``resolution``). Too few accepted detections
-    in the window is a 409 (``refit_too_few``).
+    (``sol_min``, ``sol_max``, ``data_sets``, ``resolution``); what is left out is
+    :data:`DEFAULT_REFIT_PARAMS`. Too few accepted detections in the window is a 409
+    (``refit_too_few``).
     """
+    params = {**DEFAULT_REFIT_PARAMS, **params}
     linked = session.get(DatasetModelSet, (dataset.id, model_set.id))
     if linked is None:
         raise AppError("model_set_not_in_dataset", model_set_id=model_set.id, dataset_id=dataset.id)
@@ -246,11 +248,9 @@ def plan_refit(session: Session, job: Job, context: JobContext) -> Plan:
         "rows_in_window": len(data),
         "export_job_id": _matching_export(session, job, selection.manifest["selection_sha256"]),
     }
-    models = {(m.resolution, m.camera): m.model_text for m in model_set.models}
     item = {
         "data": _data_to_item(data),
-        "start": {"name": model_set.name, "left": models[("full", "left")]},
-        "start_right": models[("full", "right")],
+        "start": {"name": model_set.name, "models": model_texts(model_set)},
         "params": dict(job.params),
         "spec_mm": dataset.spec_mm,
         "provenance": {
@@ -276,20 +276,8 @@ def run_refit(item: dict[str, Any]) -> dict[str, Any]:
     """Job work function: refit the pair, return the new models' texts and the result."""
     data = _item_to_data(item["data"])
     params = item["params"]
-    start = ModelSet(
-        item["start"]["name"], parse_model(item["start"]["left"]), parse_model(item["start_right"])
-    )
-    weights: Any = None
-    described = "unity"
-    if params["weights"] == "target":
-        target = [float(x) for x in params["target_m"]]
-        weights = target_weights(data.points_in_rover, target)
-        described = f"target [{', '.join(f'{x:.3f}' for x in target)}] m, radius 0.1 m"
-    elif params["weights"] == "approach":
-        order = np.argsort(data.sol, kind="stable")
-        step = np.empty(len(data))
-        step[order] = np.arange(len(data))
-        weights, described = approach_weights(step), "approach, growth 1.5 per image"
+    start = model_set_from_texts(item["start"]["name"], item["start"]["models"])
+    weights, described = refit_weights(data, params["weights"], target_m=params.get("target_m"))
     result = refit_camera_models(
         data,
         start,

@@ -75,7 +75,7 @@ def broken(request: dict[str, Any]) -> dict[str, Any]:
 
 
 def bad_data(request: dict[str, Any]) -> dict[str, Any]:
-    """Every second pose has data the pipeline refuses (as safe_process_pose reports it)."""
+    """Every second pose has data the pipeline refuses (as safe_detect_pose_request reports it)."""
     if request["pose_id"] % 2 == 0:
         return {"error": f"image of pose {request['pose_key']} is unreadable", "detections": []}
     return process_pose(request)

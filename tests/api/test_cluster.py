@@ -19,7 +19,7 @@ from app.jobs.runner import JobRunner
 from app.main import create_app
 from app.models import Job, Rig
 from app.services.jobs import create_job
-from app.services.pipeline import process_pose
+from app.services.pipeline import detect_pose_request
 from kvres_core.arm.kinematics import arm_to_dict, mer_arm
 from kvres_core.camera import format_model
 from kvres_core.detection.fiducials import fiducial_to_json, mbcp
@@ -111,13 +111,13 @@ def test_images_named_by_fsspec_urls_are_read_like_paths(tmp_path: Path) -> None
         write_image(tmp_path / f"{side}.png", rng.integers(0, 255, (16, 12), dtype=np.uint8))
         for side in ("left", "right")
     ]
-    by_path = process_pose(_request(str(files[0]), str(files[1]), tmp_path))
-    by_url = process_pose(_request(f"file://{files[0]}", f"file://{files[1]}", tmp_path))
+    by_path = detect_pose_request(_request(str(files[0]), str(files[1]), tmp_path))
+    by_url = detect_pose_request(_request(f"file://{files[0]}", f"file://{files[1]}", tmp_path))
     assert by_url == by_path
     # The images were read: the pipeline measured their size against the camera model.
     assert "left image is 12 x 16 pixels" in str(by_path)
     assert read_image(files[0]).shape == (16, 12)
-    missing = process_pose(_request(f"file://{tmp_path}/none.png", str(files[1]), tmp_path))
+    missing = detect_pose_request(_request(f"file://{tmp_path}/none.png", str(files[1]), tmp_path))
     assert "none.png" in str(missing)
 
 

@@ -6,8 +6,8 @@ from pathlib import Path
 import pytest
 from sqlalchemy import select
 
-from app import commands
 from app.cli import build_parser, main
+from app.cli import server as commands
 from app.core.config import get_settings
 from app.core.db import make_engine, make_session_factory
 from app.core.security import verify_password

@@ -196,7 +196,7 @@ def test_detect_adapter_saves_the_fine_score_maps_beside_the_coarse(tmp_path: Pa
     import numpy as np
 
     from app.services.detections import fine_score_map_path
-    from app.services.pipeline import process_pose
+    from app.services.pipeline import detect_pose_request
     from kvres_core.arm.kinematics import arm_to_dict, mer_arm
     from kvres_core.camera import format_model
     from kvres_core.detection.fiducials import fiducial_to_json, mbcp
@@ -218,7 +218,7 @@ def test_detect_adapter_saves_the_fine_score_maps_beside_the_coarse(tmp_path: Pa
         "score_map_dir": str(tmp_path / "maps"),
         "score_map_prefix": "p1",
     }
-    (detection,) = process_pose(request)["detections"]
+    (detection,) = detect_pose_request(request)["detections"]
     for side in ("left", "right"):
         name = detection[f"score_map_{side}"]
         assert name is not None, side

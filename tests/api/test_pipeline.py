@@ -10,7 +10,7 @@ from sqlalchemy import select
 
 from app.models import CameraModelSet, Dataset, Detection, Pose
 from app.services.consistency import judge_epipolar
-from app.services.pipeline import process_pose
+from app.services.pipeline import detect_pose_request
 from kvres_core.arm.kinematics import arm_to_dict, fiducial_in_rover, mer_arm
 from kvres_core.camera import format_model
 from kvres_core.detection.fiducials import fiducial_to_json, mbcp
@@ -76,7 +76,7 @@ def test_detect_job_on_measured_positions_gives_zero_residual(
         assert d["residual"]["over_spec"] is False
 
 
-def test_process_pose_offset_in_one_image_gives_a_residual(tmp_path: Path) -> None:
+def test_detect_pose_request_offset_in_one_image_gives_a_residual(tmp_path: Path) -> None:
     left, right = hazcam_pair()
     arm, plate = mer_arm("merb"), mbcp()
     centre, _ = fiducial_in_rover(arm, ANGLES[0], plate.xyz_m, plate.normal)
@@ -96,7 +96,7 @@ def test_process_pose_offset_in_one_image_gives_a_residual(tmp_path: Path) -> No
         "score_map_dir": str(tmp_path),
         "score_map_prefix": "p1",
     }
-    (detection,) = process_pose(request)["detections"]
+    (detection,) = detect_pose_request(request)["detections"]
     residual = detection["residual"]
     assert detection["ok"] is True
     assert 0.5 < residual["residual_mm"] < 20.0

@@ -18,8 +18,8 @@ from typing import Any
 import pytest
 
 from app.cli import main
-from app.progress import progress_bar
-from app.report_text import diagnosis_lines, finding_lines, run_summary, unexplained_lines
+from app.cli.progress import progress_bar
+from app.cli.report_text import diagnosis_lines, finding_lines, run_summary, unexplained_lines
 from kvres_core.io.dataset import DatasetMeta, Measurement, ModelSet, Pose, write_dataset
 from tests.diagnose_scenes import _rig, make_scene
 

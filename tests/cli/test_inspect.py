@@ -5,7 +5,7 @@ import re
 from pathlib import Path
 
 from app.cli import main
-from app.inspect import inspect_products
+from app.cli.inspect import inspect_products
 
 
 def test_inspect_reference_products_reports_sag_explaining_fsw_positions(
@@ -69,7 +69,7 @@ def test_make_inspect_reads_the_pds4_label(reference_dir: Path) -> None:
     makefile = (Path(__file__).resolve().parents[2] / "Makefile").read_text(encoding="utf-8")
     (line,) = [x for x in makefile.splitlines() if "kvres inspect" in x and "$(BIN)" in x]
     assert "$(SHARED)/reference/labels" in line
-    from app.inspect import label_files
+    from app.cli.inspect import label_files
 
     names = [p.name for p in label_files([reference_dir / "labels"])]
     assert "NLF_0629_0722782785_631ECM_N0301344NCAM00427_06_095J01.xml" in names

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from app.progress import ProgressBar, progress_bar, set_quiet, stage
+from app.cli.progress import ProgressBar, progress_bar, set_quiet, stage
 
 REPO = Path(__file__).resolve().parents[2]
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from app.cli import main
-from app.refit import read_detections
+from app.cli.refit import read_detect_output
 from kvres_core.camera import read_model
 from kvres_core.hips.correspondences import correspondences_from_dataset, default_sol_max
 from kvres_core.io.dataset import read_dataset
@@ -107,9 +107,9 @@ def test_refit_of_the_cleaned_export_equals_the_refit_of_the_detections(run_out,
     assert text["comparison"]["held_out"] is False
 
 
-def test_read_detections_json_and_csv_agree(run_out):
-    a = read_detections(run_out / "detections" / "atlo.json")
-    b = read_detections(run_out / "detections" / "atlo.csv")
+def test_read_detect_output_json_and_csv_agree(run_out):
+    a = read_detect_output(run_out / "detections" / "atlo.json")
+    b = read_detect_output(run_out / "detections" / "atlo.csv")
     assert [(m.pose_id, m.camera, m.sample, m.line) for m in a] == [
         (m.pose_id, m.camera, m.sample, m.line) for m in b
     ]

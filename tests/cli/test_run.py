@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.batch import output_paths
 from app.cli import main
+from app.cli.detect import output_paths
 from kvres_core.camera import read_model, rotate_model, write_model
 from kvres_core.io.dataset import read_dataset
 from kvres_core.report.export import DETECTION_COLUMNS, ORIENTATION_COLUMNS, REPORT_FORMAT

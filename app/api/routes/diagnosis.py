@@ -20,7 +20,7 @@ from app.core.errors import AppError
 from app.jobs.kinds import JOB_KINDS
 from app.schemas import MAX_INT, JobOut
 from app.services.catalog import dataset_model_set_ids
-from app.services.diagnosis import diagnosis_document, save_extended_model
+from app.services.diagnosis import diagnosis_document, store_extended_model
 from app.services.jobs import create_job
 
 __all__ = ["DiagnoseIn", "SaveExtendedIn", "router"]
@@ -75,6 +75,6 @@ def save_diagnosis(
 ) -> dict[str, Any]:
     """Store the extended model as a new arm model (the dataset's) and/or camera model set
     (attached to the dataset). Returns ``{"arm_model_id", "model_set_id"}``."""
-    out = save_extended_model(session=session, data_dir=settings.data_dir, job=job, name=body.name)
+    out = store_extended_model(session=session, data_dir=settings.data_dir, job=job, name=body.name)
     session.commit()
     return out

@@ -24,6 +24,7 @@ from app.models import CameraModelSet
 from app.schemas import MAX_INT, JobOut
 from app.services.catalog import dataset_model_set_ids
 from app.services.refit import compare_sets, model_set_zip, start_refit
+from app.services.refit_options import RefitLoss, RefitSubset, RefitWeights
 
 __all__ = ["RefitIn", "router"]
 
@@ -34,9 +35,9 @@ class RefitIn(BaseModel):
     """A refit: the starting model set, the data window, the free parameters and weights."""
 
     model_set_id: int = Field(ge=1, le=MAX_INT)
-    subset: Literal["pose", "pose+intrinsics", "all"] = "pose+intrinsics"
-    weights: Literal["unity", "target", "approach"] = "unity"
-    loss: Literal["linear", "soft_l1", "huber"] = "linear"
+    subset: RefitSubset = "pose+intrinsics"
+    weights: RefitWeights = "unity"
+    loss: RefitLoss = "linear"
     name: str = Field("hips", min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")
     sol_min: OptionalSolQuery = None
     sol_max: OptionalSolQuery = None

@@ -1,7 +1,7 @@
 """The server-side ``kvres`` subcommands: ``serve``, ``demo``, ``db upgrade``, ``user add``,
 ``user logout``.
 
-``app.cli`` parses the arguments and calls these; each returns the exit status.
+:mod:`app.cli.parser` holds their arguments; each handler returns the exit status.
 """
 
 from __future__ import annotations
@@ -12,50 +12,12 @@ import logging
 import sys
 from typing import TextIO
 
-__all__ = ["add_arguments", "cmd_db", "cmd_demo", "cmd_serve", "cmd_user"]
+__all__ = ["cmd_db", "cmd_demo", "cmd_serve", "cmd_user"]
 
 log = logging.getLogger("kvres")
 
 
-def add_arguments(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """Add the ``serve``, ``db`` and ``user`` subcommands to the ``kvres`` parser."""
-    p = sub.add_parser("serve", help="start the review web app (data folder: KVRES_DATA_DIR)")
-    p.add_argument("--host", default="127.0.0.1", help="address to listen on (127.0.0.1)")
-    p.add_argument("--port", type=int, default=8000, help="port to listen on (8000)")
-    p.set_defaults(handler=cmd_serve)
-
-    p = sub.add_parser(
-        "demo",
-        help="start the review web app with a simulated demo mission for both rovers "
-        "(seeded when the data folder is empty)",
-    )
-    p.add_argument("--host", default="127.0.0.1", help="address to listen on (127.0.0.1)")
-    p.add_argument("--port", type=int, default=8000, help="port to listen on (8000)")
-    p.add_argument("--poses", type=int, default=150, help="simulated poses per rover (150)")
-    p.add_argument("--seed", type=int, default=2004, help="simulation seed (2004)")
-    p.set_defaults(handler=cmd_demo)
-
-    p = sub.add_parser("db", help="database maintenance (upgrade)")
-    p.add_argument("action", choices=["upgrade"], help="upgrade: apply the migrations")
-    p.set_defaults(handler=cmd_db)
-
-    p = sub.add_parser("user", help="manage reviewer accounts")
-    p.add_argument(
-        "action",
-        choices=["add", "logout"],
-        help="add: create an account; logout: end every login of the account at once",
-    )
-    p.add_argument("name", help="the username")
-    p.add_argument("--role", choices=["reviewer", "lead", "admin"], default="reviewer")
-    p.add_argument(
-        "--password-stdin",
-        action="store_true",
-        help="read the password from the first line of standard input (else prompt)",
-    )
-    p.set_defaults(handler=cmd_user)
-
-
-# The handlers import what they use, so that ``kvres --help`` starts quickly.
+# Each handler imports what it uses: ``kvres db upgrade`` needs no web server.
 
 
 def cmd_serve(args: argparse.Namespace) -> int:

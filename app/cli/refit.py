@@ -1,6 +1,6 @@
 """``kvres refit`` and the ``refit`` section of ``kvres run``: HIPS from the command line.
 
-``kvres refit DATASET --out DIR`` (arguments: :mod:`app.refit_args`) takes the accepted
+``kvres refit DATASET --out DIR`` (arguments: :mod:`app.cli.parser`) takes the accepted
 detections of a dataset (the pipeline's, detected with the starting model set; or a
 ``kvres detect`` output with ``--detections``; or the dataset's own measurements.csv with
 ``--measured``), keeps a data window (sols, data-set tags, resolution), refits both cameras
@@ -21,30 +21,30 @@ table, marked so, is of the training rows.
 
 from __future__ import annotations
 
+import argparse
 import csv
 import json
 import logging
 import math
+import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
 import numpy as np
 
-from app.progress import progress_bar
-from app.refit_args import SUBSETS, WEIGHTS
-from app.report_text import refit_lines
+from app.cli.datasets import detect_with_progress, open_dataset
+from app.cli.report_text import refit_lines
+from app.services.refit_options import SUBSETS, refit_weights
 from kvres_core.camera.params import Subset
 from kvres_core.errors import ConfigurationError
 from kvres_core.hips import (
     LOSSES,
     Loss,
     RefitResult,
-    approach_weights,
     mission_refit,
     refit_camera_models,
     save_model_set,
-    target_weights,
 )
 from kvres_core.hips.compare import compare_model_sets, standard_windows, window_mask
 from kvres_core.hips.correspondences import (
@@ -52,18 +52,15 @@ from kvres_core.hips.correspondences import (
     correspondences_from_dataset,
     correspondences_from_results,
 )
-from kvres_core.io.dataset import Dataset, Measurement, read_dataset
-from kvres_core.pipeline import PoseResult, process_dataset
-from kvres_core.report.export import primary_model_set
+from kvres_core.io.dataset import Dataset, Measurement
+from kvres_core.pipeline import PoseResult
 
 __all__ = [
-    "SUBSETS",
-    "WEIGHTS",
+    "batch_refit",
+    "cmd_refit",
     "comparison_lines",
-    "read_detections",
-    "refit_dataset",
+    "read_detect_output",
     "refit_section",
-    "window_weights",
 ]
 
 log = logging.getLogger("kvres.refit")
@@ -109,7 +106,7 @@ def refit_section(
 # --- the data ----------------------------------------------------------------------------------
 
 
-def read_detections(path: str | Path) -> list[Measurement]:
+def read_detect_output(path: str | Path) -> list[Measurement]:
     """The accepted positions of a ``kvres detect`` output (its .json or .csv file).
 
     Rows whose ``stereo_verdict`` is ``accepted`` give one :class:`Measurement` per camera.
@@ -167,7 +164,7 @@ def _accepted(
     workers: int | None,
 ) -> Correspondences:
     if detections is not None:
-        found = read_detections(detections)
+        found = read_detect_output(detections)
         known = {p.pose_id for p in dataset.poses}
         unknown = sorted({m.pose_id for m in found} - known)
         if unknown:
@@ -177,42 +174,8 @@ def _accepted(
         return correspondences_from_dataset(dataset, found)
     if measured:
         return correspondences_from_dataset(dataset)
-    with progress_bar(f"detect {start}") as progress:
-        results = process_dataset(
-            dataset, model_set_name=start, max_workers=workers, progress=progress
-        )
+    results = detect_with_progress(dataset, start, workers)
     return correspondences_from_results(results, dataset)
-
-
-def window_weights(
-    data: Correspondences,
-    kind: str,
-    *,
-    target_m: Sequence[float] | None = None,
-    radius_m: float = 0.1,
-    growth: float = 1.5,
-) -> tuple[np.ndarray | None, str]:
-    """The weights W_i of a refit by name, and their description for the provenance.
-
-    ``unity``: None (all 1). ``target``: :func:`~kvres_core.hips.target_weights` around
-    ``target_m`` (rover frame, metres; required). ``approach``: on-line HIPS,
-    :func:`~kvres_core.hips.approach_weights` along the rows in order of sol, so the latest
-    images count most.
-    """
-    if kind == "unity":
-        return None, "unity"
-    if kind == "target":
-        if target_m is None:
-            raise ConfigurationError("--weights target needs --target X,Y,Z (metres, rover frame)")
-        w = target_weights(data.points_in_rover, target_m, radius_m=radius_m)
-        where = ", ".join(f"{x:.3f}" for x in target_m)
-        return w, f"target [{where}] m, radius {radius_m:g} m"
-    if kind == "approach":
-        order = np.argsort(data.sol, kind="stable")
-        step = np.empty(len(data))
-        step[order] = np.arange(len(data))
-        return approach_weights(step, growth=growth), f"approach, growth {growth:g} per image"
-    raise ConfigurationError(f"weights must be one of {', '.join(WEIGHTS)}, got {kind!r}")
 
 
 # --- the table -------------------------------------------------------------------------------
@@ -258,7 +221,7 @@ def _json_ready(value: Any) -> Any:
 # --- kvres refit -------------------------------------------------------------------------------
 
 
-def refit_dataset(
+def batch_refit(
     dataset_path: str | Path,
     out_dir: str | Path,
     *,
@@ -277,7 +240,7 @@ def refit_dataset(
     workers: int | None = None,
     stdout: TextIO | None = None,
 ) -> RefitResult:
-    """``kvres refit``: refit a model set on a data window, save it, print the comparison.
+    """Refit a model set on a data window, save it, print the comparison.
 
     Raises :class:`~kvres_core.errors.ConfigurationError` (one line for the CLI) for bad
     options and when the refit cannot be made (too few accepted detections in the window).
@@ -286,13 +249,7 @@ def refit_dataset(
         raise ConfigurationError(f"subset must be one of {', '.join(SUBSETS)}, got {subset!r}")
     if loss not in LOSSES:
         raise ConfigurationError(f"loss must be one of {', '.join(LOSSES)}, got {loss!r}")
-    dataset = read_dataset(Path(dataset_path))
-    for problem in dataset.problems:
-        log.warning("%s", problem)
-    try:
-        start_name = primary_model_set(dataset, model_set)
-    except KeyError as exc:
-        raise ConfigurationError(str(exc.args[0])) from None
+    dataset, start_name = open_dataset(dataset_path, model_set=model_set)
     if name in dataset.model_sets:
         raise ConfigurationError(
             f"the new model set needs a name the dataset does not use; {name!r} is taken "
@@ -313,7 +270,7 @@ def refit_dataset(
             f"no accepted detection in the window {_describe(window)} "
             f"({len(data)} accepted in the dataset)"
         )
-    w, described = window_weights(train, weights, target_m=target_m)
+    w, described = refit_weights(train, weights, target_m=target_m)
     source = (
         f"detections {detections}" if detections else "measurements.csv" if measured else "pipeline"
     )
@@ -396,3 +353,28 @@ def _summary_lines(
 def _describe(window: Mapping[str, Any]) -> str:
     parts = [f"{k}={v}" for k, v in window.items() if v is not None]
     return "(" + (", ".join(parts) or "everything") + ")"
+
+
+def cmd_refit(args: argparse.Namespace) -> int:
+    """``kvres refit``: the summary, nothing (``--quiet``) or refit.json (``--json``)."""
+    batch_refit(
+        args.dataset,
+        args.out,
+        model_set=args.model_set,
+        subset=args.subset,
+        sol_min=args.sol_min,
+        sol_max=args.sol_max,
+        data_sets=args.data_set or None,
+        resolution=args.resolution,
+        loss=args.loss,
+        weights=args.weights,
+        target_m=args.target,
+        name=args.name,
+        detections=args.detections,
+        measured=args.measured,
+        workers=args.workers,
+        stdout=None if args.quiet or args.json else sys.stdout,
+    )
+    if args.json:
+        sys.stdout.write(Path(args.out, "refit.json").read_text(encoding="utf-8"))
+    return 0

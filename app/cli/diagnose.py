@@ -14,16 +14,18 @@ directory.
 
 from __future__ import annotations
 
+import argparse
 import json
-import logging
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
 import numpy as np
 
-from app.progress import progress_bar, stage
-from app.report_text import diagnosis_lines
+from app.cli.datasets import detect_with_progress, open_dataset
+from app.cli.progress import stage
+from app.cli.report_text import diagnosis_lines
 from kvres_core.diagnosis.results import (
     DatasetDiagnosis,
     diagnose_results,
@@ -31,14 +33,16 @@ from kvres_core.diagnosis.results import (
     save_extended_model,
     structure_data,
 )
-from kvres_core.errors import ConfigurationError
-from kvres_core.io.dataset import Dataset, read_dataset
-from kvres_core.pipeline import PoseResult, process_dataset
-from kvres_core.report.export import primary_model_set
+from kvres_core.io.dataset import Dataset
+from kvres_core.pipeline import PoseResult
 
-__all__ = ["diagnose_dataset", "diagnosis_folder", "format_diagnosis", "report_section"]
-
-log = logging.getLogger("kvres.diagnose")
+__all__ = [
+    "batch_diagnose",
+    "cmd_diagnose",
+    "diagnosis_folder",
+    "format_diagnosis",
+    "report_section",
+]
 
 
 def report_section(
@@ -49,7 +53,7 @@ def report_section(
 
 
 def format_diagnosis(result: DatasetDiagnosis) -> str:
-    """The diagnosis as printed by ``kvres diagnose`` (:mod:`app.report_text`)."""
+    """The diagnosis as printed by ``kvres diagnose`` (:mod:`app.cli.report_text`)."""
     d = result.diagnosis
     meas = result.measurements
     n = 0 if meas is None else meas.n
@@ -73,7 +77,7 @@ def diagnosis_folder(dataset_path: str | Path, out: str | Path | None) -> Path:
     return Path(f"{Path(dataset_path).resolve().name}-diagnosis")
 
 
-def diagnose_dataset(
+def batch_diagnose(
     dataset_path: str | Path,
     *,
     model_set: str | None = None,
@@ -81,21 +85,10 @@ def diagnose_dataset(
     workers: int | None = None,
     stdout: TextIO | None = None,
 ) -> DatasetDiagnosis:
-    """``kvres diagnose``: the diagnosis of a dataset, printed and written (module docs)."""
+    """The diagnosis of a dataset, printed and written (module docs)."""
     path = Path(dataset_path)
-    dataset = read_dataset(path)
-    for problem in dataset.problems:
-        log.warning("%s", problem)
-    if not dataset.poses:
-        raise ConfigurationError(f"{dataset.path}: no pose could be read, nothing to diagnose")
-    try:
-        name = primary_model_set(dataset, model_set)
-    except KeyError as exc:
-        raise ConfigurationError(str(exc.args[0])) from None
-    with progress_bar(f"detect {name}") as progress:
-        results = process_dataset(
-            dataset, model_set_name=name, max_workers=workers, progress=progress
-        )
+    dataset, name = open_dataset(path, model_set=model_set, need_poses="diagnose")
+    results = detect_with_progress(dataset, name, workers)
     with stage(f"diagnose {name}"):
         result = diagnose_results(dataset, results, model_set=name)
     folder = diagnosis_folder(path, out)
@@ -113,3 +106,18 @@ def diagnose_dataset(
         stdout.write(format_diagnosis(result) + "\n")
         stdout.write("wrote " + ", ".join(str(p) for p in written) + "\n")
     return result
+
+
+def cmd_diagnose(args: argparse.Namespace) -> int:
+    """``kvres diagnose``: the summary, nothing (``--quiet``) or diagnosis.json (``--json``)."""
+    batch_diagnose(
+        args.dataset,
+        model_set=args.model_set,
+        out=args.out,
+        workers=args.workers,
+        stdout=None if args.quiet or args.json else sys.stdout,
+    )
+    if args.json:
+        folder = diagnosis_folder(args.dataset, args.out)
+        sys.stdout.write((folder / "diagnosis.json").read_text(encoding="utf-8"))
+    return 0

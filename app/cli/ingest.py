@@ -9,14 +9,16 @@ for a rover KVRes ships none for).
 
 from __future__ import annotations
 
+import argparse
 import json
+import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
-from app.progress import progress_bar, stage
+from app.cli.progress import progress_bar, stage
 
-__all__ = ["ingest_folder", "ingest_summary_lines"]
+__all__ = ["batch_ingest", "cmd_ingest", "ingest_summary_lines"]
 
 
 def ingest_summary_lines(summary: Mapping[str, Any], missing: Sequence[str] = ()) -> list[str]:
@@ -36,7 +38,7 @@ def ingest_summary_lines(summary: Mapping[str, Any], missing: Sequence[str] = ()
     return lines
 
 
-def ingest_folder(
+def batch_ingest(
     folder: str | Path,
     *,
     name: str | None = None,
@@ -68,3 +70,15 @@ def ingest_folder(
     elif stdout is not None:
         stdout.write("\n".join(ingest_summary_lines(summary, missing)) + "\n")
     return 0
+
+
+def cmd_ingest(args: argparse.Namespace) -> int:
+    """``kvres ingest``: the summary, nothing (``--quiet``) or JSON (``--json``)."""
+    return batch_ingest(
+        args.folder,
+        name=args.name,
+        arm=args.arm,
+        joint_sensor=args.joint_sensor,
+        stdout=None if args.quiet else sys.stdout,
+        as_json=args.json,
+    )

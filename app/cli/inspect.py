@@ -10,6 +10,8 @@ real data.
 
 from __future__ import annotations
 
+import argparse
+import sys
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,7 +26,7 @@ from kvres_core.io.articulation import ArmState, read_articulation
 from kvres_core.io.pds import load_label, read_image
 from kvres_core.io.pds4 import read_pds4_image, read_pds4_label
 
-__all__ = ["ToolCheck", "inspect_products", "label_files", "tool_check"]
+__all__ = ["ToolCheck", "cmd_inspect", "inspect_products", "label_files", "tool_check"]
 
 _SUFFIXES = {".lbl", ".img", ".xml"}
 _ROVER_NAMES = {"mera": "Spirit", "merb": "Opportunity", "msl": "Curiosity"}
@@ -226,3 +228,8 @@ def inspect_products(paths: Sequence[str], *, out: TextIO) -> int:
     if failed:
         out.write(f"{failed} of {len(files)} files could not be read\n")
     return 1 if failed else 0
+
+
+def cmd_inspect(args: argparse.Namespace) -> int:
+    """``kvres inspect PATHS...``."""
+    return inspect_products(args.paths, out=sys.stdout)
