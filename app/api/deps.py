@@ -19,6 +19,7 @@ from pydantic import Field
 from sqlalchemy.orm import Session
 
 from app.core.config import Settings
+from app.core.db import session_scope
 from app.core.errors import AppError
 from app.core.security import CSRF_FORM_FIELD, CSRF_HEADER, tokens_match
 from app.jobs.runner import JobRunner
@@ -71,15 +72,8 @@ _SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 
 
 def get_session(request: Request) -> Iterator[Session]:
-    session: Session = request.app.state.sessions()
-    try:
+    with session_scope(request.app.state.sessions) as session:
         yield session
-        session.commit()
-    except BaseException:
-        session.rollback()
-        raise
-    finally:
-        session.close()
 
 
 def get_settings_dep(request: Request) -> Settings:

@@ -13,7 +13,7 @@ from sqlalchemy.orm import Session
 
 from app.core.errors import AppError
 from app.models import Adjudication, Detection, Pose, Residual, User, utcnow
-from app.services.audit import record_event, sees_all
+from app.services.audit import record_detection_event, sees_all
 from app.services.consensus import TO_ADJUDICATE, recompute_consensus
 
 __all__ = [
@@ -25,10 +25,6 @@ __all__ = [
 ]
 
 ADJUDICATION_VERDICTS = ("found", "not_found")
-
-
-def _dataset_id(session: Session, detection: Detection) -> int:
-    return int(session.scalar(select(Pose.dataset_id).where(Pose.id == detection.pose_id)) or 0)
 
 
 def adjudicate(
@@ -60,12 +56,11 @@ def adjudicate(
     )
     session.add(row)
     session.flush()
-    record_event(
+    record_detection_event(
         session=session,
         user=user,
         action="adjudicate",
-        dataset_id=_dataset_id(session, detection),
-        detection_id=detection.id,
+        detection=detection,
         detail={"verdict": verdict, "reason": row.reason, "was": state},
     )
     recompute_consensus(session=session, detection_ids=[detection.id])
@@ -85,12 +80,11 @@ def reopen_adjudication(*, session: Session, detection: Detection, user: User) -
     for row in standing:
         row.active = False
         row.reopened_at = now
-        record_event(
+        record_detection_event(
             session=session,
             user=user,
             action="reopen",
-            dataset_id=_dataset_id(session, detection),
-            detection_id=detection.id,
+            detection=detection,
             detail={"adjudication_id": row.id, "verdict": row.verdict},
         )
     return bool(standing)

@@ -13,9 +13,16 @@ from typing import Any
 from sqlalchemy import event, select
 from sqlalchemy.orm import Session
 
-from app.models import AuditEvent, Review, User, utcnow
+from app.models import AuditEvent, Detection, Pose, Review, User, utcnow
 
-__all__ = ["AUDIT_ACTIONS", "AuditLocked", "audit_history", "record_event", "sees_all"]
+__all__ = [
+    "AUDIT_ACTIONS",
+    "AuditLocked",
+    "audit_history",
+    "record_detection_event",
+    "record_event",
+    "sees_all",
+]
 
 AUDIT_ACTIONS = (
     "review",
@@ -70,6 +77,26 @@ def record_event(
     session.add(row)
     session.flush()
     return row
+
+
+def record_detection_event(
+    *,
+    session: Session,
+    user: User | None,
+    action: str,
+    detection: Detection,
+    detail: dict[str, Any] | None = None,
+) -> AuditEvent:
+    """:func:`record_event` of one detection, filed under the dataset of its pose."""
+    dataset_id = session.scalar(select(Pose.dataset_id).where(Pose.id == detection.pose_id))
+    return record_event(
+        session=session,
+        user=user,
+        action=action,
+        dataset_id=dataset_id,
+        detection_id=detection.id,
+        detail=detail,
+    )
 
 
 def audit_history(

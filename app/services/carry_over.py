@@ -22,12 +22,11 @@ from app.models import (
     Adjudication,
     CameraModelSet,
     Detection,
-    Pose,
     Review,
     ReviewEvent,
     utcnow,
 )
-from app.services.audit import record_event
+from app.services.audit import record_detection_event
 from app.services.consensus import recompute_consensus
 
 __all__ = [
@@ -151,12 +150,11 @@ def carry_over_verdicts(
         if match is None or not match.distance_px <= tolerance_px:
             continue
         n = _copy_reviews(session, detection, match.source)
-        record_event(
+        record_detection_event(
             session=session,
             user=None,
             action="carry_over",
-            dataset_id=session.scalar(select(Pose.dataset_id).where(Pose.id == detection.pose_id)),
-            detection_id=detection.id,
+            detection=detection,
             detail={
                 "from_detection_id": match.source.id,
                 "distance_px": round(match.distance_px, 4),

@@ -35,13 +35,14 @@ from app.services.export import export_rows
 from app.services.model_sets import (
     content_digest,
     link_model_set,
+    model_entry,
     model_set_from_texts,
     model_texts,
     store_model_set,
 )
 from app.services.orientation import orientation_observation, orientation_rows_of
 from kvres_core.arm.kinematics import arm_from_dict, arm_to_dict
-from kvres_core.camera import CAHV, CAHVOR, CAHVORE, format_model, parse_model
+from kvres_core.camera import CAHV, CAHVOR, CAHVORE, format_model
 from kvres_core.detection.fiducials import fiducials_from_json
 from kvres_core.diagnosis.diagnose import diagnose
 from kvres_core.diagnosis.measurements import Measurements
@@ -288,14 +289,13 @@ def store_extended_model(
             name=set_name,
             provenance=provenance,
             models=[
-                {
-                    "resolution": res,
-                    "camera": cam,
-                    "model_type": parse_model(text).__class__.__name__,
-                    "model_text": text,
-                    "derived": res == "half",
-                    "source": f"diagnose job {job.id}",
-                }
+                model_entry(
+                    text,
+                    resolution=res,
+                    camera=cam,
+                    derived=res == "half",
+                    source=f"diagnose job {job.id}",
+                )
                 for res, cam, text in entries
             ],
         )

@@ -23,6 +23,7 @@ import csv
 import dataclasses
 import hashlib
 import json
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -40,8 +41,8 @@ from app.models import (
 from app.services.audit import record_event
 from app.services.curated import curated_selection
 from kvres_core.camera import parse_model
-from kvres_core.io.dataset import Measurement, ModelSet, read_dataset, write_dataset
-from kvres_core.report.export import ORIENTATION_COLUMNS
+from kvres_core.io.dataset import Measurement, ModelSet, read_dataset
+from kvres_core.report.export import OrientationRow, write_export_dataset
 
 __all__ = [
     "EXPORT_COLUMNS",
@@ -50,7 +51,7 @@ __all__ = [
     "finish_export",
     "plan_export",
     "store_export",
-    "write_export",
+    "write_export_files",
     "write_manifest",
 ]
 
@@ -109,19 +110,13 @@ def write_manifest(out: Path, manifest: dict[str, Any]) -> dict[str, Any]:
     return document
 
 
-def _write_orientations(rows: list[dict[str, Any]], path: Path) -> None:
-    with path.open("w", newline="", encoding="utf-8") as stream:
-        writer = csv.writer(stream, lineterminator="\n")
-        writer.writerow(ORIENTATION_COLUMNS)
-        for r in rows:
-            if r.get("normal") is not None and r.get("orientation_deg") is not None:
-                nx, ny, nz = (repr(float(v)) for v in r["normal"])
-                writer.writerow(
-                    [r["pose_id"], r["fiducial"], nx, ny, nz, repr(r["orientation_deg"])]
-                )
+def _orientation_rows(rows: list[dict[str, Any]]) -> Iterator[OrientationRow]:
+    for r in rows:
+        if r.get("normal") is not None and r.get("orientation_deg") is not None:
+            yield r["pose_id"], r["fiducial"], r["normal"], r["orientation_deg"]
 
 
-def write_export(item: dict[str, Any]) -> dict[str, Any]:
+def write_export_files(item: dict[str, Any]) -> dict[str, Any]:
     """Job work function: write the export files of ``item`` (rows, folder, source)."""
     out = Path(item["out_dir"])
     out.mkdir(parents=True, exist_ok=True)
@@ -171,16 +166,14 @@ def write_export(item: dict[str, Any]) -> dict[str, Any]:
             if name not in model_sets:
                 left, right = (parse_model(texts[side]) for side in ("left", "right"))
                 model_sets[name] = ModelSet(name, left, right)
-        write_dataset(
+        write_export_dataset(
+            source,
             out / "dataset",
-            meta=source.meta,
-            fiducials=source.fiducials,
-            arm=source.arm,
-            model_sets=model_sets,
             poses=poses,
             measurements=measurements,
+            orientations=_orientation_rows(rows),
+            model_sets=model_sets,
         )
-        _write_orientations(rows, out / "dataset" / "orientations.csv")
         files.append("dataset/")
     write_manifest(out, item["manifest"])
     files.append(MANIFEST)

@@ -29,10 +29,9 @@ from app.models import (
     Rig,
 )
 from app.services.ingest_pds4 import arm_entry, pds4_files, read_pds4_folder
-from app.services.model_sets import content_digest, store_model_set
+from app.services.model_sets import content_digest, model_entry, store_model_set
 from kvres_core.arm.kinematics import arm_to_dict, mer_arm
-from kvres_core.camera import CameraModel as CoreCameraModel
-from kvres_core.camera import format_model, from_pds_label, half_resolution
+from kvres_core.camera import from_pds_label, half_resolution
 from kvres_core.detection.fiducials import fiducial_to_json, mbcp
 from kvres_core.errors import DatasetError, KVResError
 from kvres_core.io.articulation import read_articulation
@@ -52,19 +51,6 @@ __all__ = [
 
 _PDS_SUFFIXES = {".lbl", ".img"}
 _EYE_INDEX = 23  # MER product ids: ...P1214 L 0M1, the eye letter (L/R)
-
-
-def _model_entry(
-    model: CoreCameraModel, *, resolution: str, camera: str, derived: bool, source: str
-) -> dict[str, Any]:
-    return {
-        "resolution": resolution,
-        "camera": camera,
-        "model_type": type(model).__name__,
-        "model_text": format_model(model),
-        "derived": derived,
-        "source": source,
-    }
 
 
 def _model_source(root: Path, set_name: str, side: str, half: bool) -> str:
@@ -99,7 +85,7 @@ def read_v1_folder(path: Path, *, max_image_pixels: int | None = None) -> dict[s
                     "" if derived else _model_source(ds.path, name, camera, resolution == "half")
                 )
                 models.append(
-                    _model_entry(
+                    model_entry(
                         model, resolution=resolution, camera=camera, derived=derived, source=source
                     )
                 )
@@ -207,13 +193,13 @@ def read_pds_folder(path: Path, *, name: str | None = None) -> dict[str, Any]:
                 continue
             resolution = "half" if model.xdim <= 512 else "full"
             models.append(
-                _model_entry(
+                model_entry(
                     model, resolution=resolution, camera=camera, derived=False, source=state.source
                 )
             )
             if resolution == "full":
                 models.append(
-                    _model_entry(
+                    model_entry(
                         half_resolution(model),
                         resolution="half",
                         camera=camera,

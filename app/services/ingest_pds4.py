@@ -16,9 +16,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from app.services.model_sets import content_digest
+from app.services.model_sets import content_digest, model_entry
 from kvres_core.arm.model import arm_to_dict, read_arm
-from kvres_core.camera import CameraModel, format_model, half_resolution
+from kvres_core.camera import CameraModel, half_resolution
 from kvres_core.detection.fiducials import fiducial_to_json, mbcp
 from kvres_core.errors import DatasetError, KVResError
 from kvres_core.io.pds4 import Pds4Label, Sensor, is_pds4_label, read_pds4_label
@@ -57,17 +57,12 @@ def _problem(file: str, field: str | None, message: str) -> dict[str, Any]:
 
 
 def _model_entries(model: CameraModel, camera: str, source: str) -> list[dict[str, Any]]:
-    def entry(m: CameraModel, resolution: str, derived: bool) -> dict[str, Any]:
-        return {
-            "resolution": resolution,
-            "camera": camera,
-            "model_type": type(m).__name__,
-            "model_text": format_model(m),
-            "derived": derived,
-            "source": "" if derived else source,
-        }
-
-    return [entry(model, "full", False), entry(half_resolution(model), "half", True)]
+    return [
+        model_entry(model, resolution="full", camera=camera, derived=False, source=source),
+        model_entry(
+            half_resolution(model), resolution="half", camera=camera, derived=True, source=""
+        ),
+    ]
 
 
 def _pair_key(label: Pds4Label) -> str:

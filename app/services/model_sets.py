@@ -17,19 +17,38 @@ from sqlalchemy.orm import Session
 
 from app.core.db import upsert
 from app.models import CameraModel, CameraModelSet, DatasetModelSet
-from kvres_core.camera import parse_model
+from kvres_core.camera import CameraModel as CoreCameraModel
+from kvres_core.camera import format_model, parse_model
 from kvres_core.io.dataset import ModelSet
 
 __all__ = [
     "content_digest",
     "core_model_set",
     "link_model_set",
+    "model_entry",
     "model_set_from_texts",
     "model_texts",
     "store_model_set",
 ]
 
 ModelTexts = dict[str, dict[str, str]]
+
+
+def model_entry(
+    model: CoreCameraModel | str, *, resolution: str, camera: str, derived: bool, source: str
+) -> dict[str, Any]:
+    """One model of :func:`store_model_set`'s ``models``: a model, or its JPL text as made
+    elsewhere (a job's worker), with where it came from."""
+    text = model if isinstance(model, str) else format_model(model)
+    kind = type(parse_model(text) if isinstance(model, str) else model).__name__
+    return {
+        "resolution": resolution,
+        "camera": camera,
+        "model_type": kind,
+        "model_text": text,
+        "derived": derived,
+        "source": source,
+    }
 
 
 def model_texts(model_set: CameraModelSet) -> ModelTexts:

@@ -38,6 +38,7 @@ from app.services.jobs import create_job
 from app.services.model_sets import (
     core_model_set,
     link_model_set,
+    model_entry,
     model_set_from_texts,
     model_texts,
     store_model_set,
@@ -320,14 +321,13 @@ def store_refit(
         name=name,
         provenance=json.dumps(refit["provenance"], sort_keys=True),
         models=[
-            {
-                "resolution": resolution,
-                "camera": camera,
-                "model_type": result["model_type"],
-                "model_text": text,
-                "derived": resolution == "half",
-                "source": f"refit job {job.id}",
-            }
+            model_entry(
+                text,
+                resolution=resolution,
+                camera=camera,
+                derived=resolution == "half",
+                source=f"refit job {job.id}",
+            )
             for resolution, pair in texts.items()
             for camera, text in pair.items()
         ],

@@ -18,9 +18,9 @@ from sqlalchemy.orm import Session
 
 from app.core.db import upsert
 from app.core.errors import AppError
-from app.models import Detection, Pose, Review, ReviewEvent, ReviewWithdrawal, User, utcnow
+from app.models import Detection, Review, ReviewEvent, ReviewWithdrawal, User, utcnow
 from app.services.adjudication import reopen_adjudication
-from app.services.audit import record_event, sees_all
+from app.services.audit import record_detection_event, sees_all
 from app.services.consensus import recompute_consensus
 
 __all__ = [
@@ -91,12 +91,11 @@ def review_detection(
         )
     )
     session.flush()
-    record_event(
+    record_detection_event(
         session=session,
         user=user,
         action="review",
-        dataset_id=session.scalar(select(Pose.dataset_id).where(Pose.id == detection.pose_id)),
-        detection_id=detection.id,
+        detection=detection,
         detail={"verdict": verdict, "comment": comment, "version": review.version},
     )
     if previous != verdict:
@@ -137,12 +136,11 @@ def undo_review(
         withdrawn = review.verdict
         session.delete(review)
         session.flush()
-        record_event(
+        record_detection_event(
             session=session,
             user=user,
             action="withdraw",
-            dataset_id=session.scalar(select(Pose.dataset_id).where(Pose.id == detection.pose_id)),
-            detection_id=detection.id,
+            detection=detection,
             detail={"verdict": withdrawn},
         )
         reopen_adjudication(session=session, detection=detection, user=user)

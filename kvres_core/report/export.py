@@ -25,7 +25,7 @@ import json
 import math
 import os
 import shutil
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from os import PathLike
 from pathlib import Path
 from typing import Any, Literal
@@ -38,6 +38,7 @@ from kvres_core.io.dataset import (
     DEFAULT_ORIENTATION_SPEC_DEG,
     Dataset,
     Measurement,
+    ModelSet,
     Pose,
     copy_unknown_files,
     write_dataset,
@@ -49,6 +50,7 @@ __all__ = [
     "ORIENTATION_COLUMNS",
     "REPORT_FORMAT",
     "REPORT_VERSION",
+    "OrientationRow",
     "accepted_measurements",
     "build_report",
     "detection_rows",
@@ -59,9 +61,14 @@ __all__ = [
     "primary_model_set",
     "write_detections",
     "write_export",
+    "write_export_dataset",
+    "write_orientation_rows",
     "write_orientations",
     "write_report",
 ]
+
+#: One row of orientations.csv: pose id, fiducial, unit normal (rover frame), residual (deg).
+OrientationRow = tuple[str, str, Iterable[float], float]
 
 REPORT_FORMAT = "kvres-report"
 REPORT_VERSION = 1
@@ -379,22 +386,59 @@ ORIENTATION_COLUMNS: tuple[str, ...] = ("pose_id", "fiducial", "nx", "ny", "nz",
 """The export's ``orientations.csv`` (spec v1.1)."""
 
 
-def write_orientations(results: Sequence[PoseResult], path: str | PathLike[str]) -> Path:
-    """``orientations.csv``: the measured unit normal (rover frame) and its residual, degrees,
-    of every accepted detection with an observable measured normal (header only when none)."""
+def write_orientation_rows(rows: Iterable[OrientationRow], path: str | PathLike[str]) -> Path:
+    """``orientations.csv`` (spec v1.1) of ``rows``: the header, then one line a row with the
+    normal's components and the residual in degrees written exactly (``repr``)."""
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
     writer.writerow(ORIENTATION_COLUMNS)
-    for result in results:
-        for f in result.fiducials:
-            if not measured_orientation(f) or f.plate_normal is None:
-                continue
-            n = f.plate_normal.normal_in_rover
-            angle = math.degrees(f.orientation_rad)
-            writer.writerow([result.pose_id, f.fiducial, *(repr(float(v)) for v in n), repr(angle)])
+    for pose_id, fiducial, normal, angle_deg in rows:
+        writer.writerow([pose_id, fiducial, *(repr(float(v)) for v in normal), repr(angle_deg)])
     out = Path(path)
     out.write_text(buffer.getvalue(), encoding="utf-8")
     return out
+
+
+def _orientation_rows(results: Sequence[PoseResult]) -> Iterable[OrientationRow]:
+    for result in results:
+        for f in result.fiducials:
+            if measured_orientation(f) and f.plate_normal is not None:
+                normal = f.plate_normal.normal_in_rover
+                yield result.pose_id, f.fiducial, normal, math.degrees(f.orientation_rad)
+
+
+def write_orientations(results: Sequence[PoseResult], path: str | PathLike[str]) -> Path:
+    """``orientations.csv``: the measured unit normal (rover frame) and its residual, degrees,
+    of every accepted detection with an observable measured normal (header only when none)."""
+    return write_orientation_rows(_orientation_rows(results), path)
+
+
+def write_export_dataset(
+    dataset: Dataset,
+    path: str | PathLike[str],
+    *,
+    poses: Sequence[Pose],
+    measurements: Sequence[Measurement],
+    orientations: Iterable[OrientationRow],
+    model_sets: Mapping[str, ModelSet] | None = None,
+) -> Path:
+    """The cleaned v1 folder of an export: ``dataset``'s metadata, fiducials, arm, model sets
+    (``model_sets`` when given) and unknown files (spec: kept on export), with ``poses``,
+    ``measurements`` and ``orientations.csv``. Both exports write their folder here: the
+    batch one (:func:`write_export`) and the web app's of the curated detections."""
+    root = Path(path)
+    write_dataset(
+        root,
+        meta=dataset.meta,
+        fiducials=dataset.fiducials,
+        arm=dataset.arm,
+        model_sets=dataset.model_sets if model_sets is None else model_sets,
+        poses=poses,
+        measurements=measurements,
+    )
+    copy_unknown_files(dataset, root)
+    write_orientation_rows(orientations, root / "orientations.csv")
+    return root
 
 
 def _place_image(source: Path, target: Path, mode: str) -> Path | None:
@@ -463,15 +507,8 @@ def write_export(
             for source in (pose.left_image, pose.right_image)
         )
         poses.append(dataclasses.replace(pose, left_image=left, right_image=right))
-    write_dataset(
-        root,
-        meta=dataset.meta,
-        fiducials=dataset.fiducials,
-        arm=dataset.arm,
-        model_sets=dataset.model_sets,
-        poses=poses,
-        measurements=measurements,
+    orientations = _orientation_rows(results)
+    write_export_dataset(
+        dataset, root, poses=poses, measurements=measurements, orientations=orientations
     )
-    copy_unknown_files(dataset, root)
-    write_orientations(results, root / "orientations.csv")
     return root
