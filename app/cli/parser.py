@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 from typing import TYPE_CHECKING
 
-from app.services.refit_options import LOSS_NAMES, SUBSETS, WEIGHTS
+from app.services.hips_refit import LOSS_NAMES, SUBSETS, WEIGHTS
 from kvres_core import __version__
 
 __all__ = ["add_output_options", "build_parser"]

@@ -35,7 +35,8 @@ import numpy as np
 
 from app.cli.datasets import detect_with_progress, open_dataset
 from app.cli.report_text import refit_lines
-from app.services.refit_options import SUBSETS, refit_weights
+from app.core.jsonready import json_ready
+from app.services.hips_refit import SUBSETS, refit_pair
 from kvres_core.camera.params import Subset
 from kvres_core.errors import ConfigurationError
 from kvres_core.hips import (
@@ -43,7 +44,6 @@ from kvres_core.hips import (
     Loss,
     RefitResult,
     mission_refit,
-    refit_camera_models,
     save_model_set,
 )
 from kvres_core.hips.compare import compare_model_sets, standard_windows, window_mask
@@ -208,16 +208,6 @@ def comparison_lines(table: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> li
     return [line(head), "  ".join("-" * w for w in widths), *(line(r) for r in body)]
 
 
-def _json_ready(value: Any) -> Any:
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, Mapping):
-        return {str(k): _json_ready(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_json_ready(v) for v in value]
-    return value
-
-
 # --- kvres refit -------------------------------------------------------------------------------
 
 
@@ -270,16 +260,15 @@ def batch_refit(
             f"no accepted detection in the window {_describe(window)} "
             f"({len(data)} accepted in the dataset)"
         )
-    w, described = refit_weights(train, weights, target_m=target_m)
     source = (
         f"detections {detections}" if detections else "measurements.csv" if measured else "pipeline"
     )
-    result = refit_camera_models(
+    result, described = refit_pair(
         train,
         start,
         subset=subset,
-        weights=w,
-        weights_description=described,
+        weights=weights,
+        target_m=target_m,
         loss=loss,
         name=name,
         provenance={
@@ -305,7 +294,7 @@ def batch_refit(
         **result.as_dict(),
         "comparison": {"held_out": bool(np.any(~mask)), "rows": len(test), "table": table},
     }
-    text = json.dumps(_json_ready(document), indent=2, allow_nan=False)
+    text = json.dumps(json_ready(document), indent=2, allow_nan=False)
     (out / "refit.json").write_text(text + "\n", encoding="utf-8")
     if stdout is not None:
         fits = [f for f in (result.left, result.right) if f is not None]

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import io
 import json
-import math
 import zipfile
 from collections.abc import Sequence
 from typing import Any
@@ -30,10 +29,12 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.core.errors import AppError
+from app.core.jsonready import json_ready
 from app.jobs.base import JobContext, Plan, StoreOutcome
 from app.models import CameraModelSet, Dataset, DatasetModelSet, Job, Pose, User
 from app.services.audit import record_event
 from app.services.curated import Selection, curated_selection
+from app.services.hips_refit import refit_pair
 from app.services.jobs import create_job
 from app.services.model_sets import (
     core_model_set,
@@ -43,9 +44,7 @@ from app.services.model_sets import (
     model_texts,
     store_model_set,
 )
-from app.services.refit_options import refit_weights
 from kvres_core.camera import CameraParametrisation, format_model
-from kvres_core.hips import refit_camera_models
 from kvres_core.hips.compare import compare_model_sets, evaluate_model_set, standard_windows, trend
 from kvres_core.hips.correspondences import Correspondences
 from kvres_core.io.dataset import ModelSet
@@ -74,19 +73,6 @@ DEFAULT_REFIT_PARAMS: dict[str, Any] = {
     "resolution": None,
     "target_m": None,
 }
-
-
-def _clean(value: Any) -> Any:
-    """JSON-ready: NaN and infinities as None, numpy scalars as Python numbers."""
-    if isinstance(value, float | np.floating):
-        return float(value) if math.isfinite(value) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, dict):
-        return {str(k): _clean(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_clean(v) for v in value]
-    return value
 
 
 # --- the data ----------------------------------------------------------------------------------
@@ -278,19 +264,18 @@ def run_refit(item: dict[str, Any]) -> dict[str, Any]:
     data = _item_to_data(item["data"])
     params = item["params"]
     start = model_set_from_texts(item["start"]["name"], item["start"]["models"])
-    weights, described = refit_weights(data, params["weights"], target_m=params.get("target_m"))
-    result = refit_camera_models(
+    result, _ = refit_pair(
         data,
         start,
         subset=params["subset"],
-        weights=weights,
-        weights_description=described,
+        weights=params["weights"],
+        target_m=params.get("target_m"),
         loss=params["loss"],
         name=params["name"],
         provenance=item["provenance"],
         spec_mm=item["spec_mm"],
     )
-    out: dict[str, Any] = {"refit": _clean(result.as_dict())}
+    out: dict[str, Any] = {"refit": json_ready(result.as_dict())}
     if result.ok and result.model_set is not None:
         texts: dict[str, dict[str, str]] = {}
         for resolution in ("full", "half"):
@@ -407,7 +392,7 @@ def compare_sets(
                 "bins": trend(data, evaluation, sols_per_bin=sols_per_bin, spec_mm=dataset.spec_mm),
             }
         )
-    out: dict[str, Any] = _clean(
+    out: dict[str, Any] = json_ready(
         {
             "dataset_id": dataset.id,
             "data_model_set_id": data_model_set.id,

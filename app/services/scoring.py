@@ -17,12 +17,12 @@ and admins, and to a reviewer only on the detections they reviewed themselves.
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Any
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from app.core.jsonready import json_ready
 from app.models import Adjudication, Dataset, Detection, Pose, User
 from app.services.audit import sees_all
 from app.services.judgement import pair_states, pair_verdicts
@@ -36,17 +36,6 @@ from kvres_core.review.scoring import (
 )
 
 __all__ = ["score_records", "scoring_report"]
-
-
-def _clean(value: Any) -> Any:
-    """JSON-safe: NaN and infinities become None, tuples lists."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {str(k): _clean(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_clean(v) for v in value]
-    return value
 
 
 def score_records(
@@ -73,13 +62,13 @@ def score_records(
 def _table(table: ScoreTable) -> dict[str, Any]:
     return {
         "reviewer": table.reviewer,
-        "rows": [_clean(dataclasses.asdict(r)) for r in table.rows],
-        "total": _clean(dataclasses.asdict(table.total)),
+        "rows": [json_ready(dataclasses.asdict(r)) for r in table.rows],
+        "total": json_ready(dataclasses.asdict(table.total)),
     }
 
 
 def _kappa(result: KappaResult) -> dict[str, Any]:
-    return dict(_clean(dataclasses.asdict(result)))
+    return dict(json_ready(dataclasses.asdict(result)))
 
 
 def scoring_report(

@@ -163,7 +163,7 @@ def test_refit_with_too_few_accepted_detections_is_409(
     )
 
 
-def test_refit_options_are_checked(client: TestClient, detected: dict[str, Any]) -> None:
+def test_hips_refit_are_checked(client: TestClient, detected: dict[str, Any]) -> None:
     url = f"/api/v1/datasets/{detected['dataset_id']}/refit"
     body = {"model_set_id": detected["model_set_id"], "weights": "target"}
     response = client.post(url, json=body)

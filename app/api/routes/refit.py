@@ -23,8 +23,8 @@ from app.jobs.kinds import JOB_KINDS
 from app.models import CameraModelSet
 from app.schemas import MAX_INT, JobOut
 from app.services.catalog import dataset_model_set_ids
+from app.services.hips_refit import RefitLoss, RefitSubset, RefitWeights
 from app.services.refit import compare_sets, model_set_zip, start_refit
-from app.services.refit_options import RefitLoss, RefitSubset, RefitWeights
 
 __all__ = ["RefitIn", "router"]
 

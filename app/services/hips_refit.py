@@ -1,14 +1,15 @@
-"""The options of a HIPS refit, one definition for ``kvres refit`` and the refit job.
+"""The HIPS refit step, one definition for ``kvres refit`` and the refit job.
 
-The names are plain tuples so that the command line's parser can offer them without
-importing the numerics; :func:`refit_weights` turns a weights option into the weights W_i
-and the text the provenance records.
+The options are plain tuples and ``Literal`` types, so that the command line's parser and the
+API's request body offer the same ones without importing the numerics; :func:`refit_weights`
+turns a weights option into the weights W_i and the text the provenance records;
+:func:`refit_pair` refits both cameras of a data window with them.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import TYPE_CHECKING, Literal, get_args
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Literal, get_args
 
 from kvres_core.errors import ConfigurationError
 
@@ -16,7 +17,9 @@ if TYPE_CHECKING:
     import numpy as np
 
     from kvres_core.camera.params import Subset
+    from kvres_core.hips import Loss, RefitResult
     from kvres_core.hips.correspondences import Correspondences
+    from kvres_core.io.dataset import ModelSet
 
 __all__ = [
     "LOSS_NAMES",
@@ -25,6 +28,7 @@ __all__ = [
     "RefitLoss",
     "RefitSubset",
     "RefitWeights",
+    "refit_pair",
     "refit_weights",
 ]
 
@@ -74,3 +78,34 @@ def refit_weights(
         step[order] = np.arange(len(data))
         return approach_weights(step, growth=growth), f"approach, growth {growth:g} per image"
     raise ConfigurationError(f"weights must be one of {', '.join(WEIGHTS)}, got {kind!r}")
+
+
+def refit_pair(
+    data: Correspondences,
+    start: ModelSet,
+    *,
+    subset: Subset,
+    weights: str,
+    loss: Loss,
+    name: str,
+    provenance: Mapping[str, Any],
+    spec_mm: float,
+    target_m: Sequence[float] | None = None,
+) -> tuple[RefitResult, str]:
+    """Refit both cameras of ``start`` on ``data`` (:func:`kvres_core.hips.refit_camera_models`)
+    with the weights named ``weights``; returns the result and the weights' description."""
+    from kvres_core.hips import refit_camera_models
+
+    w, described = refit_weights(data, weights, target_m=target_m)
+    result = refit_camera_models(
+        data,
+        start,
+        subset=subset,
+        weights=w,
+        weights_description=described,
+        loss=loss,
+        name=name,
+        provenance=dict(provenance),
+        spec_mm=spec_mm,
+    )
+    return result, described
