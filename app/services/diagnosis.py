@@ -46,7 +46,12 @@ from kvres_core.camera import CAHV, CAHVOR, CAHVORE, format_model
 from kvres_core.detection.fiducials import fiducials_from_json
 from kvres_core.diagnosis.diagnose import diagnose
 from kvres_core.diagnosis.measurements import Measurements
-from kvres_core.diagnosis.results import DatasetDiagnosis, diagnosis_section, structure_data
+from kvres_core.diagnosis.results import (
+    DatasetDiagnosis,
+    diagnosis_section,
+    extended_parts,
+    structure_data,
+)
 
 __all__ = [
     "diagnosis_document",
@@ -170,10 +175,10 @@ def run_diagnosis(item: dict[str, Any]) -> dict[str, Any]:
     wrapped = DatasetDiagnosis(result, meas, cams, fiducials)
     extended: dict[str, Any] = {"arm": None, "models": None}
     at = wrapped.last_sol
-    if any(not f.cause.kind.cameras for f in result.findings):
-        extended["arm"] = arm_to_dict(result.extended_arm(at))
-    if any(f.cause.kind.cameras for f in result.findings):
-        ext = result.extended_cameras(at)
+    arm_at, ext = extended_parts(result, at)
+    if arm_at is not None:
+        extended["arm"] = arm_to_dict(arm_at)
+    if ext is not None:
         extended["models"] = {
             res: {
                 side: format_model(model, comment="KVRes diagnosis")

@@ -35,7 +35,7 @@ Modules and their public names (import them from the module):
     with_orientation
 ``results``
     The diagnosis of a dataset's pipeline results: measurements, report section, extended model.
-    DatasetDiagnosis, ExtendedModel, diagnose_results, diagnosis_section,
+    DatasetDiagnosis, ExtendedModel, diagnose_results, diagnosis_section, extended_parts,
     measurements_from_results, save_extended_model, separating_data, structure_data
 ``selection``
     Forward selection of causes and their time forms, with the tests that guard it.

@@ -25,7 +25,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from kvres_core.arm.kinematics import write_arm
+from kvres_core.arm.kinematics import ArmModel, write_arm
+from kvres_core.camera import CameraModel
 from kvres_core.detection.fiducials import Fiducial
 from kvres_core.diagnosis.causes import world_from_models
 from kvres_core.diagnosis.diagnose import diagnose
@@ -42,6 +43,7 @@ __all__ = [
     "ExtendedModel",
     "diagnose_results",
     "diagnosis_section",
+    "extended_parts",
     "measurements_from_results",
     "save_extended_model",
     "separating_data",
@@ -291,6 +293,19 @@ class ExtendedModel:
     sol: float
 
 
+def extended_parts(
+    diagnosis: Diagnosis, sol: float
+) -> tuple[ArmModel | None, dict[str, CameraModel | None] | None]:
+    """The model extended by the findings at ``sol``: the arm when a finding changes it (or
+    a target), the cameras (:meth:`Diagnosis.extended_cameras`) when one changes them; None
+    for what no finding changes. Files (:func:`save_extended_model`) and the web app's
+    stored models are both made of these."""
+    findings = diagnosis.findings
+    arm = diagnosis.extended_arm(sol) if any(not f.cause.kind.cameras for f in findings) else None
+    cams = diagnosis.extended_cameras(sol) if any(f.cause.kind.cameras for f in findings) else None
+    return arm, cams
+
+
 def save_extended_model(
     result: DatasetDiagnosis,
     folder: str | PathLike[str],
@@ -308,25 +323,22 @@ def save_extended_model(
     diagnosis = result.diagnosis
     at = result.last_sol if sol is None else float(sol)
     root = Path(folder)
-    findings = diagnosis.findings
-    arm_changed = any(not f.cause.kind.cameras for f in findings)
-    cams_changed = any(f.cause.kind.cameras for f in findings)
     provenance = {
         "from_model_set": diagnosis.model_set,
         "sol": at,
-        "findings": [f.to_dict() for f in findings],
+        "findings": [f.to_dict() for f in diagnosis.findings],
     }
     arm_path = None
     set_name = None
     set_paths: tuple[Path, ...] = ()
-    if arm_changed:
+    arm, cams = extended_parts(diagnosis, at)
+    if arm is not None:
         root.mkdir(parents=True, exist_ok=True)
         arm_path = root / "arm.json"
-        write_arm(diagnosis.extended_arm(at), arm_path)
+        write_arm(arm, arm_path)
         text = json.dumps(provenance, indent=2, sort_keys=True) + "\n"
         (root / "arm.provenance.json").write_text(text, encoding="utf-8")
-    if cams_changed:
-        cams = diagnosis.extended_cameras(at)
+    if cams is not None:
         left, right = cams["left"], cams["right"]
         if left is not None and right is not None:
             set_name = name or f"{diagnosis.model_set}-diagnosed"
