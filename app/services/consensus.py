@@ -96,6 +96,10 @@ DEFAULT_POLICY = Policy()
 def consensus_state(verdicts: Sequence[str], *, required: int, adjudicated: str | None) -> str:
     """The consensus of a detection's current verdicts (module docstring).
 
+    Not the paper's majority (:func:`kvres_core.review.scoring.consensus`, which the scoring
+    tables use): here one dissent makes a dispute for a lead to settle, and the review policy
+    says how many verdicts agree.
+
     >>> consensus_state(["found", "not_found"], required=2, adjudicated=None)
     'disputed'
     >>> consensus_state(["found", "unsure"], required=2, adjudicated=None)
