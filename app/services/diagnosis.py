@@ -35,7 +35,7 @@ from app.services.export import export_rows
 from app.services.model_sets import (
     content_digest,
     link_model_set,
-    model_entry,
+    made_model_entries,
     model_set_from_texts,
     model_texts,
     store_model_set,
@@ -284,25 +284,12 @@ def store_extended_model(
         out["arm_model_id"] = arm.id
     if extended.get("models") is not None:
         set_name = name or f"{document['model_set']}-diagnosed"
-        models = extended["models"]
-        entries = [
-            (res, cam, text) for res, pair in sorted(models.items()) for cam, text in pair.items()
-        ]
         found = store_model_set(
             session=session,
             rig_id=dataset.rig_id,
             name=set_name,
             provenance=provenance,
-            models=[
-                model_entry(
-                    text,
-                    resolution=res,
-                    camera=cam,
-                    derived=res == "half",
-                    source=f"diagnose job {job.id}",
-                )
-                for res, cam, text in entries
-            ],
+            models=made_model_entries(extended["models"], source=f"diagnose job {job.id}"),
         )
         link_model_set(session=session, dataset_id=dataset.id, model_set_id=found.id)
         out["model_set_id"] = found.id

@@ -25,6 +25,7 @@ __all__ = [
     "content_digest",
     "core_model_set",
     "link_model_set",
+    "made_model_entries",
     "model_entry",
     "model_set_from_texts",
     "model_texts",
@@ -49,6 +50,18 @@ def model_entry(
         "derived": derived,
         "source": source,
     }
+
+
+def made_model_entries(
+    texts: Mapping[str, Mapping[str, str]], *, source: str
+) -> list[dict[str, Any]]:
+    """The entries of a set a job made (a refit, a diagnosis) from its texts by resolution and
+    camera: full resolution as made, half resolution derived from it."""
+    return [
+        model_entry(text, resolution=res, camera=cam, derived=res == "half", source=source)
+        for res, pair in sorted(texts.items())
+        for cam, text in pair.items()
+    ]
 
 
 def model_texts(model_set: CameraModelSet) -> ModelTexts:

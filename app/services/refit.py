@@ -39,7 +39,7 @@ from app.services.jobs import create_job
 from app.services.model_sets import (
     core_model_set,
     link_model_set,
-    model_entry,
+    made_model_entries,
     model_set_from_texts,
     model_texts,
     store_model_set,
@@ -282,7 +282,6 @@ def run_refit(item: dict[str, Any]) -> dict[str, Any]:
             left, right = result.model_set.for_resolution(resolution)
             texts[resolution] = {"left": format_model(left), "right": format_model(right)}
         out["models"] = texts
-        out["model_type"] = type(result.model_set.left).__name__
     return out
 
 
@@ -299,23 +298,12 @@ def store_refit(
     if dataset is None:
         raise LookupError("the dataset of this refit no longer exists")
     name = job.params["name"]
-    texts = result["models"]
     found = store_model_set(
         session=session,
         rig_id=dataset.rig_id,
         name=name,
         provenance=json.dumps(refit["provenance"], sort_keys=True),
-        models=[
-            model_entry(
-                text,
-                resolution=resolution,
-                camera=camera,
-                derived=resolution == "half",
-                source=f"refit job {job.id}",
-            )
-            for resolution, pair in texts.items()
-            for camera, text in pair.items()
-        ],
+        models=made_model_entries(result["models"], source=f"refit job {job.id}"),
     )
     link_model_set(session=session, dataset_id=dataset.id, model_set_id=found.id)
     detect = create_job(
