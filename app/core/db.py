@@ -11,11 +11,11 @@ from __future__ import annotations
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from alembic import command
 from alembic.config import Config
-from sqlalchemy import Engine, create_engine, event, insert
+from sqlalchemy import Engine, create_engine, event, insert, select
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import DeclarativeBase, Session, sessionmaker
 
@@ -24,6 +24,7 @@ __all__ = [
     "alembic_config",
     "make_engine",
     "make_session_factory",
+    "rows_of_detection",
     "session_scope",
     "upgrade_database",
     "upsert",
@@ -132,3 +133,14 @@ def upsert(
     else:
         stmt = stmt.on_conflict_do_nothing(index_elements=list(keys))
     session.execute(stmt)
+
+
+_Row = TypeVar("_Row", bound=DeclarativeBase)
+
+
+def rows_of_detection(session: Session, model: type[_Row], detection_id: int) -> list[_Row]:
+    """The rows of ``model`` (a table with ``detection_id`` and ``id``) about one detection,
+    oldest first: its reviews, their history, withdrawals, adjudications."""
+    columns = model.__table__.c
+    query = select(model).where(columns.detection_id == detection_id).order_by(columns.id)
+    return list(session.scalars(query))

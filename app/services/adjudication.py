@@ -11,6 +11,7 @@ from __future__ import annotations
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from app.core.db import rows_of_detection
 from app.core.errors import AppError
 from app.models import Adjudication, Detection, Pose, Residual, User, utcnow
 from app.services.audit import record_detection_event, sees_all
@@ -92,13 +93,7 @@ def reopen_adjudication(*, session: Session, detection: Detection, user: User) -
 
 def adjudications_of(*, session: Session, detection: Detection) -> list[Adjudication]:
     """Every adjudication of the detection, oldest first."""
-    return list(
-        session.scalars(
-            select(Adjudication)
-            .where(Adjudication.detection_id == detection.id)
-            .order_by(Adjudication.id)
-        )
-    )
+    return rows_of_detection(session, Adjudication, detection.id)
 
 
 def adjudication_queue(

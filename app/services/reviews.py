@@ -16,7 +16,7 @@ from typing import Literal
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app.core.db import upsert
+from app.core.db import rows_of_detection, upsert
 from app.core.errors import AppError
 from app.models import Detection, Review, ReviewEvent, ReviewWithdrawal, User, utcnow
 from app.services.adjudication import reopen_adjudication
@@ -166,11 +166,7 @@ def undo_review(
 
 def reviews_of(*, session: Session, detection: Detection) -> list[Review]:
     """The current reviews of a detection, oldest first."""
-    return list(
-        session.scalars(
-            select(Review).where(Review.detection_id == detection.id).order_by(Review.id)
-        )
-    )
+    return rows_of_detection(session, Review, detection.id)
 
 
 def visible_reviews(*, session: Session, detection: Detection, user: User) -> list[Review]:
@@ -183,21 +179,9 @@ def visible_reviews(*, session: Session, detection: Detection, user: User) -> li
 
 def review_history(*, session: Session, detection: Detection) -> list[ReviewEvent]:
     """Every verdict ever given on a detection, oldest first."""
-    return list(
-        session.scalars(
-            select(ReviewEvent)
-            .where(ReviewEvent.detection_id == detection.id)
-            .order_by(ReviewEvent.id)
-        )
-    )
+    return rows_of_detection(session, ReviewEvent, detection.id)
 
 
 def withdrawals_of(*, session: Session, detection: Detection) -> list[ReviewWithdrawal]:
     """The first verdicts on a detection that their reviewers withdrew, oldest first."""
-    return list(
-        session.scalars(
-            select(ReviewWithdrawal)
-            .where(ReviewWithdrawal.detection_id == detection.id)
-            .order_by(ReviewWithdrawal.id)
-        )
-    )
+    return rows_of_detection(session, ReviewWithdrawal, detection.id)
