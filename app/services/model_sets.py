@@ -17,8 +17,85 @@ from sqlalchemy.orm import Session
 
 from app.core.db import upsert
 from app.models import CameraModel, CameraModelSet, DatasetModelSet
+from kvres_core.camera import CameraModel as CoreCameraModel
+from kvres_core.camera import format_model, parse_model
+from kvres_core.io.dataset import ModelSet
 
-__all__ = ["content_digest", "link_model_set", "store_model_set"]
+__all__ = [
+    "content_digest",
+    "core_model_set",
+    "link_model_set",
+    "made_model_entries",
+    "model_entry",
+    "model_set_from_texts",
+    "model_texts",
+    "store_model_set",
+]
+
+ModelTexts = dict[str, dict[str, str]]
+
+
+def model_entry(
+    model: CoreCameraModel | str, *, resolution: str, camera: str, derived: bool, source: str
+) -> dict[str, Any]:
+    """One model of :func:`store_model_set`'s ``models``: a model, or its JPL text as made
+    elsewhere (a job's worker), with where it came from."""
+    text = model if isinstance(model, str) else format_model(model)
+    kind = type(parse_model(text) if isinstance(model, str) else model).__name__
+    return {
+        "resolution": resolution,
+        "camera": camera,
+        "model_type": kind,
+        "model_text": text,
+        "derived": derived,
+        "source": source,
+    }
+
+
+def made_model_entries(
+    texts: Mapping[str, Mapping[str, str]], *, source: str
+) -> list[dict[str, Any]]:
+    """The entries of a set a job made (a refit, a diagnosis) from its texts by resolution and
+    camera: full resolution as made, half resolution derived from it."""
+    return [
+        model_entry(text, resolution=res, camera=cam, derived=res == "half", source=source)
+        for res, pair in sorted(texts.items())
+        for cam, text in pair.items()
+    ]
+
+
+def model_texts(model_set: CameraModelSet) -> ModelTexts:
+    """The set's JPL texts by resolution and camera, ``{"full": {"left", "right"}, "half": ...}``.
+
+    ``"half"`` is there only when both half-resolution models are explicit (stored, not
+    derived by scaling): as in a dataset folder's ``cameras/SET/half/`` (spec, "A dataset is a
+    folder"), a derived half model is made again from the full one, never read.
+    """
+    texts: ModelTexts = {"full": {}, "half": {}}
+    for m in model_set.models:
+        if m.resolution == "full" or not m.derived:
+            texts.setdefault(m.resolution, {})[m.camera] = m.model_text
+    if set(texts["half"]) != {"left", "right"}:
+        texts["half"] = {}
+    return texts
+
+
+def model_set_from_texts(name: str, texts: Mapping[str, Mapping[str, str]]) -> ModelSet:
+    """The :class:`~kvres_core.io.dataset.ModelSet` of :func:`model_texts` (explicit half
+    models kept, else derived)."""
+    full, half = texts["full"], texts.get("half") or {}
+    left = parse_model(full["left"], where=f"model set {name!r} left model")
+    right = parse_model(full["right"], where=f"model set {name!r} right model")
+    if "left" in half and "right" in half:
+        half_left = parse_model(half["left"], where=f"model set {name!r} half left model")
+        half_right = parse_model(half["right"], where=f"model set {name!r} half right model")
+        return ModelSet(name, left, right, half_left, half_right)
+    return ModelSet(name, left, right)
+
+
+def core_model_set(model_set: CameraModelSet) -> ModelSet:
+    """The stored set as a :class:`kvres_core.io.dataset.ModelSet` (explicit half models kept)."""
+    return model_set_from_texts(model_set.name, model_texts(model_set))
 
 
 def content_digest(document: Any) -> str:

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import io
 import json
-import math
 import zipfile
 from collections.abc import Sequence
 from typing import Any
@@ -30,28 +29,30 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.core.errors import AppError
+from app.core.jsonready import json_ready
 from app.jobs.base import JobContext, Plan, StoreOutcome
 from app.models import CameraModelSet, Dataset, DatasetModelSet, Job, Pose, User
 from app.services.audit import record_event
 from app.services.curated import Selection, curated_selection
+from app.services.hips_refit import refit_pair
 from app.services.jobs import create_job
-from app.services.model_sets import link_model_set, store_model_set
-from kvres_core.camera import CameraParametrisation, format_model, parse_model
-from kvres_core.hips import (
-    approach_weights,
-    refit_camera_models,
-    target_weights,
+from app.services.model_sets import (
+    core_model_set,
+    link_model_set,
+    made_model_entries,
+    model_set_from_texts,
+    model_texts,
+    store_model_set,
 )
+from kvres_core.camera import CameraParametrisation, format_model
 from kvres_core.hips.compare import compare_model_sets, evaluate_model_set, standard_windows, trend
 from kvres_core.hips.correspondences import Correspondences
 from kvres_core.io.dataset import ModelSet
 
 __all__ = [
-    "REFIT_SUBSETS",
-    "REFIT_WEIGHTS",
+    "DEFAULT_REFIT_PARAMS",
     "accepted_correspondences",
     "compare_sets",
-    "core_model_set",
     "finish_refit",
     "model_set_zip",
     "plan_refit",
@@ -60,32 +61,18 @@ __all__ = [
     "store_refit",
 ]
 
-REFIT_SUBSETS = ("pose", "pose+intrinsics", "all")
-REFIT_WEIGHTS = ("unity", "target", "approach")
-
-
-def _clean(value: Any) -> Any:
-    """JSON-ready: NaN and infinities as None, numpy scalars as Python numbers."""
-    if isinstance(value, float | np.floating):
-        return float(value) if math.isfinite(value) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, dict):
-        return {str(k): _clean(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_clean(v) for v in value]
-    return value
-
-
-def core_model_set(model_set: CameraModelSet) -> ModelSet:
-    """The stored set as a :class:`kvres_core.io.dataset.ModelSet` (explicit half models kept)."""
-    texts = {(m.resolution, m.camera): m for m in model_set.models}
-    left, right = (parse_model(texts[("full", side)].model_text) for side in ("left", "right"))
-    half = [texts.get(("half", side)) for side in ("left", "right")]
-    if all(h is not None and not h.derived for h in half):
-        half_left, half_right = (parse_model(h.model_text) for h in half if h is not None)
-        return ModelSet(model_set.name, left, right, half_left, half_right)
-    return ModelSet(model_set.name, left, right)
+#: The refit options a caller leaves out (the defaults of ``kvres refit`` and the API).
+DEFAULT_REFIT_PARAMS: dict[str, Any] = {
+    "subset": "pose+intrinsics",
+    "weights": "unity",
+    "loss": "linear",
+    "name": "hips",
+    "sol_min": None,
+    "sol_max": None,
+    "data_sets": None,
+    "resolution": None,
+    "target_m": None,
+}
 
 
 # --- the data ----------------------------------------------------------------------------------
@@ -183,9 +170,11 @@ def start_refit(
     """Check the options and the data, then queue a refit job.
 
     ``params``: ``subset``, ``weights``, ``loss``, ``name``, ``target_m`` and the window
-    (``sol_min``, ``sol_max``, ``data_sets``, ``resolution``). Too few accepted detections
-    in the window is a 409 (``refit_too_few``).
+    (``sol_min``, ``sol_max``, ``data_sets``, ``resolution``); what is left out is
+    :data:`DEFAULT_REFIT_PARAMS`. Too few accepted detections in the window is a 409
+    (``refit_too_few``).
     """
+    params = {**DEFAULT_REFIT_PARAMS, **params}
     linked = session.get(DatasetModelSet, (dataset.id, model_set.id))
     if linked is None:
         raise AppError("model_set_not_in_dataset", model_set_id=model_set.id, dataset_id=dataset.id)
@@ -246,11 +235,9 @@ def plan_refit(session: Session, job: Job, context: JobContext) -> Plan:
         "rows_in_window": len(data),
         "export_job_id": _matching_export(session, job, selection.manifest["selection_sha256"]),
     }
-    models = {(m.resolution, m.camera): m.model_text for m in model_set.models}
     item = {
         "data": _data_to_item(data),
-        "start": {"name": model_set.name, "left": models[("full", "left")]},
-        "start_right": models[("full", "right")],
+        "start": {"name": model_set.name, "models": model_texts(model_set)},
         "params": dict(job.params),
         "spec_mm": dataset.spec_mm,
         "provenance": {
@@ -276,39 +263,25 @@ def run_refit(item: dict[str, Any]) -> dict[str, Any]:
     """Job work function: refit the pair, return the new models' texts and the result."""
     data = _item_to_data(item["data"])
     params = item["params"]
-    start = ModelSet(
-        item["start"]["name"], parse_model(item["start"]["left"]), parse_model(item["start_right"])
-    )
-    weights: Any = None
-    described = "unity"
-    if params["weights"] == "target":
-        target = [float(x) for x in params["target_m"]]
-        weights = target_weights(data.points_in_rover, target)
-        described = f"target [{', '.join(f'{x:.3f}' for x in target)}] m, radius 0.1 m"
-    elif params["weights"] == "approach":
-        order = np.argsort(data.sol, kind="stable")
-        step = np.empty(len(data))
-        step[order] = np.arange(len(data))
-        weights, described = approach_weights(step), "approach, growth 1.5 per image"
-    result = refit_camera_models(
+    start = model_set_from_texts(item["start"]["name"], item["start"]["models"])
+    result, _ = refit_pair(
         data,
         start,
         subset=params["subset"],
-        weights=weights,
-        weights_description=described,
+        weights=params["weights"],
+        target_m=params.get("target_m"),
         loss=params["loss"],
         name=params["name"],
         provenance=item["provenance"],
         spec_mm=item["spec_mm"],
     )
-    out: dict[str, Any] = {"refit": _clean(result.as_dict())}
+    out: dict[str, Any] = {"refit": json_ready(result.as_dict())}
     if result.ok and result.model_set is not None:
         texts: dict[str, dict[str, str]] = {}
         for resolution in ("full", "half"):
             left, right = result.model_set.for_resolution(resolution)
             texts[resolution] = {"left": format_model(left), "right": format_model(right)}
         out["models"] = texts
-        out["model_type"] = type(result.model_set.left).__name__
     return out
 
 
@@ -325,24 +298,12 @@ def store_refit(
     if dataset is None:
         raise LookupError("the dataset of this refit no longer exists")
     name = job.params["name"]
-    texts = result["models"]
     found = store_model_set(
         session=session,
         rig_id=dataset.rig_id,
         name=name,
         provenance=json.dumps(refit["provenance"], sort_keys=True),
-        models=[
-            {
-                "resolution": resolution,
-                "camera": camera,
-                "model_type": result["model_type"],
-                "model_text": text,
-                "derived": resolution == "half",
-                "source": f"refit job {job.id}",
-            }
-            for resolution, pair in texts.items()
-            for camera, text in pair.items()
-        ],
+        models=made_model_entries(result["models"], source=f"refit job {job.id}"),
     )
     link_model_set(session=session, dataset_id=dataset.id, model_set_id=found.id)
     detect = create_job(
@@ -419,7 +380,7 @@ def compare_sets(
                 "bins": trend(data, evaluation, sols_per_bin=sols_per_bin, spec_mm=dataset.spec_mm),
             }
         )
-    out: dict[str, Any] = _clean(
+    out: dict[str, Any] = json_ready(
         {
             "dataset_id": dataset.id,
             "data_model_set_id": data_model_set.id,

@@ -16,11 +16,11 @@ from typing import Literal
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app.core.db import upsert
+from app.core.db import rows_of_detection, upsert
 from app.core.errors import AppError
-from app.models import Detection, Pose, Review, ReviewEvent, ReviewWithdrawal, User, utcnow
+from app.models import Detection, Review, ReviewEvent, ReviewWithdrawal, User, utcnow
 from app.services.adjudication import reopen_adjudication
-from app.services.audit import record_event, sees_all
+from app.services.audit import record_detection_event, sees_all
 from app.services.consensus import recompute_consensus
 
 __all__ = [
@@ -91,12 +91,11 @@ def review_detection(
         )
     )
     session.flush()
-    record_event(
+    record_detection_event(
         session=session,
         user=user,
         action="review",
-        dataset_id=session.scalar(select(Pose.dataset_id).where(Pose.id == detection.pose_id)),
-        detection_id=detection.id,
+        detection=detection,
         detail={"verdict": verdict, "comment": comment, "version": review.version},
     )
     if previous != verdict:
@@ -137,12 +136,11 @@ def undo_review(
         withdrawn = review.verdict
         session.delete(review)
         session.flush()
-        record_event(
+        record_detection_event(
             session=session,
             user=user,
             action="withdraw",
-            dataset_id=session.scalar(select(Pose.dataset_id).where(Pose.id == detection.pose_id)),
-            detection_id=detection.id,
+            detection=detection,
             detail={"verdict": withdrawn},
         )
         reopen_adjudication(session=session, detection=detection, user=user)
@@ -168,11 +166,7 @@ def undo_review(
 
 def reviews_of(*, session: Session, detection: Detection) -> list[Review]:
     """The current reviews of a detection, oldest first."""
-    return list(
-        session.scalars(
-            select(Review).where(Review.detection_id == detection.id).order_by(Review.id)
-        )
-    )
+    return rows_of_detection(session, Review, detection.id)
 
 
 def visible_reviews(*, session: Session, detection: Detection, user: User) -> list[Review]:
@@ -185,21 +179,9 @@ def visible_reviews(*, session: Session, detection: Detection, user: User) -> li
 
 def review_history(*, session: Session, detection: Detection) -> list[ReviewEvent]:
     """Every verdict ever given on a detection, oldest first."""
-    return list(
-        session.scalars(
-            select(ReviewEvent)
-            .where(ReviewEvent.detection_id == detection.id)
-            .order_by(ReviewEvent.id)
-        )
-    )
+    return rows_of_detection(session, ReviewEvent, detection.id)
 
 
 def withdrawals_of(*, session: Session, detection: Detection) -> list[ReviewWithdrawal]:
     """The first verdicts on a detection that their reviewers withdrew, oldest first."""
-    return list(
-        session.scalars(
-            select(ReviewWithdrawal)
-            .where(ReviewWithdrawal.detection_id == detection.id)
-            .order_by(ReviewWithdrawal.id)
-        )
-    )
+    return rows_of_detection(session, ReviewWithdrawal, detection.id)
