@@ -11,14 +11,16 @@ ValueError: points_in_rover must have shape (..., 3), got (5, 2)
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
+from typing import SupportsFloat
 
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["as_float_array", "check_finite", "check_shape"]
+from kvres_core._types import FloatArray
 
-FloatArray = npt.NDArray[np.float64]
+__all__ = ["as_float_array", "check_finite", "check_shape", "finite_or_none"]
 
 
 def _describe(spec: Sequence[int | str]) -> str:
@@ -73,3 +75,9 @@ def as_float_array(
     if finite:
         check_finite(array, name=name)
     return array
+
+
+def finite_or_none(value: SupportsFloat) -> float | None:
+    """``float(value)``, or None for NaN and infinities (JSON has neither)."""
+    number = float(value)
+    return number if math.isfinite(number) else None

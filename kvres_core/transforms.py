@@ -12,6 +12,7 @@ import numpy.typing as npt
 from scipy.spatial.transform import Rotation
 
 from kvres_core._checks import as_float_array
+from kvres_core._types import FloatArray
 
 __all__ = [
     "apply_transform",
@@ -26,8 +27,6 @@ __all__ = [
     "rpy_from_matrix",
     "skew",
 ]
-
-FloatArray = npt.NDArray[np.float64]
 
 
 def _axis_rotation(angle: npt.ArrayLike, axis: int) -> FloatArray:

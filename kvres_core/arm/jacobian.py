@@ -45,6 +45,7 @@ import numpy as np
 import numpy.typing as npt
 
 from kvres_core._checks import as_float_array
+from kvres_core._types import FloatArray
 from kvres_core.arm.kinematics import (
     _flatten,
     apply_arm_changes,
@@ -62,7 +63,6 @@ __all__ = [
     "param_names",
 ]
 
-FloatArray = npt.NDArray[np.float64]
 
 PARAM_GROUPS: tuple[str, ...] = (
     "joint_offset",

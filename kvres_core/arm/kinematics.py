@@ -36,6 +36,7 @@ import numpy as np
 import numpy.typing as npt
 
 from kvres_core._checks import as_float_array
+from kvres_core._types import FloatArray
 from kvres_core.arm.model import (
     ArmModel,
     Joint,
@@ -72,7 +73,6 @@ __all__ = [
     "write_arm",
 ]
 
-FloatArray = npt.NDArray[np.float64]
 
 #: MER IDD tools: (length L from the turret origin in m, angle theta about turret y in rad),
 #: identical for both rovers (MER_FACTS §4, from the flight software's kinematics tables).

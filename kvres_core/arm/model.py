@@ -30,8 +30,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import numpy.typing as npt
 
+from kvres_core._types import FloatArray
 from kvres_core.errors import ArmModelError
 from kvres_core.transforms import make_transform, matrix_from_rpy
 
@@ -47,7 +47,6 @@ __all__ = [
     "write_arm",
 ]
 
-FloatArray = npt.NDArray[np.float64]
 Vector3 = tuple[float, float, float]
 
 CONVENTION = "dh_standard"

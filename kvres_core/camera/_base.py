@@ -20,10 +20,10 @@ import numpy as np
 import numpy.typing as npt
 
 from kvres_core._checks import as_float_array
+from kvres_core._types import FloatArray
 
 __all__ = ["EPSILON", "FloatArray", "Internal", "ModelBase", "cahv_internal"]
 
-FloatArray = npt.NDArray[np.float64]
 
 EPSILON = 1e-15
 """cmod's EPSILON: the threshold of its degenerate-case tests (linearity sign, divisors)."""

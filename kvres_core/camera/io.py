@@ -27,7 +27,8 @@ from typing import Any
 import numpy as np
 import pvl
 
-from kvres_core.camera._base import FloatArray, ModelBase
+from kvres_core._types import FloatArray
+from kvres_core.camera._base import ModelBase
 from kvres_core.camera.cahv import CAHV
 from kvres_core.camera.cahvor import CAHVOR
 from kvres_core.camera.cahvore import CAHVORE, MTYPES

@@ -54,7 +54,7 @@ import numpy as np
 import numpy.typing as npt
 
 from kvres_core._checks import as_float_array
-from kvres_core.camera._base import FloatArray
+from kvres_core._types import FloatArray
 from kvres_core.camera.cahv import CAHV
 from kvres_core.camera.cahvor import CAHVOR
 from kvres_core.camera.cahvore import CAHVORE

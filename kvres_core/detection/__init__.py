@@ -8,9 +8,9 @@ Modules and their public names (import them from the module):
 
 ``acceptance``
     Automatic acceptance of detections: a threshold rule fitted to a target type I rate.
-    BATCH_METRICS, DEFAULT_FIT_METRICS, METRIC_SENSE, AcceptanceReport, AcceptanceRule,
-    Threshold, evaluate_acceptance, fit_acceptance, read_rule, rule_from_dict, rule_to_dict,
-    write_rule
+    BATCH_METRICS, DEFAULT_FIT_METRICS, DEFAULT_RULE_NAME, METRIC_SENSE, AcceptanceReport,
+    AcceptanceRule, Threshold, default_rule, evaluate_acceptance, fit_acceptance, read_rule,
+    rule_from_dict, rule_to_dict, write_rule
 ``baselines``
     The alternatives the detector is benchmarked against: image correlation and an ellipse fit.
     BaselineDetection, Method, detect_ellipse, detect_ncc, render_template

@@ -13,6 +13,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy import ndimage
 
+from kvres_core._types import BoolArray, FloatArray
 from kvres_core.detection.fiducials import Fiducial, plane_basis
 from kvres_core.detection.template import CameraLike
 from kvres_core.transforms import matrix_from_rotvec
@@ -34,8 +35,6 @@ __all__ = [
     "view_angle",
 ]
 
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 
 SECTORS = 8
 """Arcs per ring (the jackknife's blocks)."""

@@ -25,10 +25,12 @@ configuration; :func:`evaluate_acceptance` reports the rates on held-out data.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
 
@@ -36,15 +38,18 @@ import numpy as np
 import numpy.typing as npt
 from scipy import stats
 
+from kvres_core._types import BoolArray, FloatArray
 from kvres_core.errors import ConfigurationError
 
 __all__ = [
     "BATCH_METRICS",
     "DEFAULT_FIT_METRICS",
+    "DEFAULT_RULE_NAME",
     "METRIC_SENSE",
     "AcceptanceReport",
     "AcceptanceRule",
     "Threshold",
+    "default_rule",
     "evaluate_acceptance",
     "fit_acceptance",
     "read_rule",
@@ -53,11 +58,12 @@ __all__ = [
     "write_rule",
 ]
 
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 Sense = Literal["min", "max"]
 
 FORMAT = "kvres-acceptance"
+
+#: The rule shipped as ``kvres_core/data/acceptance/mbcp-v1.json``.
+DEFAULT_RULE_NAME = "mbcp-v1"
 
 METRIC_SENSE: dict[str, Sense] = {
     "view_angle_deg": "max",
@@ -524,8 +530,28 @@ def write_rule(rule: AcceptanceRule, path: str | Path) -> None:
 def read_rule(path: str | Path) -> AcceptanceRule:
     """Read a rule written by :func:`write_rule`."""
     p = Path(path)
+    return _parse_rule(p.read_text(encoding="utf-8"), source=p.name)
+
+
+@functools.cache
+def default_rule(name: str = DEFAULT_RULE_NAME) -> AcceptanceRule:
+    """The acceptance rule shipped as ``kvres_core/data/acceptance/NAME.json``.
+
+    Raises :class:`ConfigurationError` when it is not shipped or does not parse.
+    """
+    files = resources.files("kvres_core") / "data" / "acceptance" / f"{name}.json"
     try:
-        data = json.loads(p.read_text(encoding="utf-8"))
+        text = files.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigurationError(
+            f"acceptance rule {name!r} is not shipped (no data/acceptance/{name}.json)"
+        ) from None
+    return _parse_rule(text, source=f"{name}.json")
+
+
+def _parse_rule(text: str, *, source: str) -> AcceptanceRule:
+    try:
+        data = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise ConfigurationError(f"{p.name} line {exc.lineno}: not valid JSON ({exc.msg})") from exc
-    return rule_from_dict(data, source=p.name)
+        raise ConfigurationError(f"{source} line {exc.lineno}: not valid JSON ({exc.msg})") from exc
+    return rule_from_dict(data, source=source)

@@ -42,6 +42,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from kvres_core._types import FloatArray, IntArray
 from kvres_core.detection.detector import resolve_window
 from kvres_core.detection.score_maps import check_image
 from kvres_core.detection.template import Resolution, Template
@@ -54,8 +55,6 @@ __all__ = [
     "render_template",
 ]
 
-FloatArray = npt.NDArray[np.float64]
-IntArray = npt.NDArray[np.int64]
 Method = Literal["ncc", "ellipse"]
 
 _FIXED_POINT_BITS = 8  # sub-pixel precision of cv2.fillPoly's vertices

@@ -44,6 +44,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from kvres_core._types import FloatArray, IntArray
 from kvres_core.detection.score_maps import (
     CoarseMap,
     SearchPoints,
@@ -73,8 +74,6 @@ __all__ = [
     "score_shifts",
 ]
 
-FloatArray = npt.NDArray[np.float64]
-IntArray = npt.NDArray[np.int64]
 
 DEFAULT_WINDOW_PX: dict[str, int] = {"full": 41, "half": 21}
 """Default search window (odd width, pixels) per resolution: +-20 px at full resolution covers

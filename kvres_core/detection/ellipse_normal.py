@@ -20,11 +20,10 @@ import numpy as np
 import numpy.typing as npt
 
 from kvres_core._checks import as_float_array
+from kvres_core._types import FloatArray
 from kvres_core.detection.template import CameraLike, Template
 
 __all__ = ["ellipse_normal"]
-
-FloatArray = npt.NDArray[np.float64]
 
 
 def _ring_contours(

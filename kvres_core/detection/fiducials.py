@@ -22,6 +22,7 @@ import numpy as np
 import numpy.typing as npt
 
 from kvres_core._checks import as_float_array
+from kvres_core._types import FloatArray
 from kvres_core.errors import DatasetError
 
 __all__ = [
@@ -36,7 +37,6 @@ __all__ = [
     "triad",
 ]
 
-FloatArray = npt.NDArray[np.float64]
 
 # MBCP ring radii: the spec's example; the real plate's rings were never published, so these
 # are configuration (MER_FACTS.md, item 4), passed as keywords.

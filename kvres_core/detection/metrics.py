@@ -33,6 +33,7 @@ import numpy as np
 import numpy.typing as npt
 
 from kvres_core._checks import as_float_array
+from kvres_core._types import BoolArray, FloatArray
 from kvres_core.detection.detector import Detection, edge_points, sample_image
 from kvres_core.detection.fiducials import plane_basis
 from kvres_core.detection.template import CameraLike, Resolution, Template
@@ -51,8 +52,6 @@ __all__ = [
     "saturation_level",
 ]
 
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 
 DEFAULT_TOLERANCE_PX: dict[str, float] = {"full": 1.0, "half": 0.5}
 """A detection is correct within this distance of the true centre (KVRes: 1 px at full

@@ -47,6 +47,7 @@ import numpy.typing as npt
 from scipy import ndimage, optimize
 
 from kvres_core._checks import as_float_array
+from kvres_core._types import FloatArray
 from kvres_core.detection._ring_geometry import (
     Edges,
     Rings,
@@ -73,8 +74,6 @@ __all__ = [
     "measure_plate_normal",
 ]
 
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 
 DEFAULT_MIN_VIEW_ANGLE_DEG = 10.0
 """Below this view angle in both images the plate is too face-on for its tilt to be read."""

@@ -47,6 +47,7 @@ import numpy.typing as npt
 from scipy import ndimage
 
 from kvres_core._checks import as_float_array
+from kvres_core._types import FloatArray, IntArray
 from kvres_core.detection.template import Template
 
 __all__ = [
@@ -63,9 +64,6 @@ __all__ = [
     "search_points",
     "steps_at",
 ]
-
-FloatArray = npt.NDArray[np.float64]
-IntArray = npt.NDArray[np.int64]
 
 
 def check_image(image: npt.ArrayLike) -> npt.NDArray[np.generic]:

@@ -35,6 +35,7 @@ import numpy as np
 import numpy.typing as npt
 
 from kvres_core._checks import as_float_array
+from kvres_core._types import FloatArray, IntArray
 from kvres_core.detection.fiducials import Fiducial, plane_basis
 from kvres_core.errors import ConfigurationError
 from kvres_core.transforms import apply_transform
@@ -48,8 +49,6 @@ __all__ = [
     "view_geometry",
 ]
 
-FloatArray = npt.NDArray[np.float64]
-IntArray = npt.NDArray[np.int64]
 Resolution = Literal["full", "half"]
 
 

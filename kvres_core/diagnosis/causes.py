@@ -42,6 +42,7 @@ import numpy as np
 import numpy.typing as npt
 
 from kvres_core._checks import as_float_array
+from kvres_core._types import FloatArray
 from kvres_core.arm.jacobian import fiducial_jacobian_params
 from kvres_core.arm.kinematics import ArmModel, apply_arm_changes, fiducial_in_rover
 from kvres_core.camera import CameraModel, half_resolution, rotate_model, translate_model
@@ -66,9 +67,6 @@ __all__ = [
     "target_points",
     "world_from_models",
 ]
-
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 
 
 @dataclass(frozen=True)

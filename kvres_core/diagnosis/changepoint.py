@@ -33,10 +33,9 @@ import numpy as np
 import numpy.typing as npt
 
 from kvres_core._checks import as_float_array
+from kvres_core._types import FloatArray
 
 __all__ = ["LinearFit", "OnsetScan", "fit_linear", "gate", "robust_covariance", "scan_onsets"]
-
-FloatArray = npt.NDArray[np.float64]
 
 
 @dataclass(frozen=True, eq=False)

@@ -55,6 +55,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.cluster.vq import kmeans2
 
+from kvres_core._types import BoolArray, FloatArray, IntArray
 from kvres_core.arm.kinematics import ArmModel
 from kvres_core.camera import CameraModel
 from kvres_core.detection.fiducials import Fiducial
@@ -98,10 +99,6 @@ __all__ = [
     "held_out_summary",
     "split_train_test",
 ]
-
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
-IntArray = npt.NDArray[np.int64]
 
 
 # --- the final fit ------------------------------------------------------------------------------

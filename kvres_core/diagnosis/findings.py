@@ -10,7 +10,6 @@ whose :meth:`~Diagnosis.to_report` is the ``diagnosis`` section of report.json a
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -18,6 +17,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from kvres_core._checks import finite_or_none
+from kvres_core._types import BoolArray, FloatArray
 from kvres_core.arm.kinematics import ArmModel, apply_arm_changes
 from kvres_core.camera import CameraModel
 from kvres_core.diagnosis.causes import Cause, World, apply_causes
@@ -36,8 +37,6 @@ __all__ = [
     "split_train_test",
 ]
 
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 
 FORMS = ("constant", "step", "drift", "step_drift")
 DRIVEN = "driven"
@@ -192,12 +191,12 @@ class Finding:
             "onset_sol": self.onset_sol,
             "drift_per_sol": shaped(self.drift_per_sol),
             "driver": self.driver_dict(),
-            "test_mean_mm_after": _finite_or_none(self.test_mean_mm_after),
-            "gain": _finite_or_none(self.gain),
+            "test_mean_mm_after": finite_or_none(self.test_mean_mm_after),
+            "gain": finite_or_none(self.gain),
             "confounded_with": [c.to_dict() for c in self.confounded_with],
             "onset_sol_range": None if self.onset_range is None else list(self.onset_range),
             "drift_stderr": shaped(self.drift_stderr),
-            "p_value": _finite_or_none(self.p_value),
+            "p_value": finite_or_none(self.p_value),
         }
 
     def driver_dict(self) -> dict[str, Any] | None:
@@ -258,10 +257,6 @@ class Confound:
         return out
 
 
-def _finite_or_none(x: float) -> float | None:
-    return float(x) if math.isfinite(x) else None
-
-
 def held_out_summary(residual_m: npt.ArrayLike, *, spec_mm: float = 10.0) -> dict[str, float]:
     """Mean, median and share over ``spec_mm`` of 3D residual lengths (N, 3) metres, in mm."""
     r = np.asarray(residual_m, dtype=np.float64)
@@ -295,11 +290,11 @@ class Unexplained:
     def to_dict(self) -> dict[str, Any]:
         return {
             "significant": self.significant,
-            "p_value": _finite_or_none(self.p_value),
-            "test_rms_px": _finite_or_none(self.test_rms_px),
-            "noise_rms_px": _finite_or_none(self.noise_rms_px),
+            "p_value": finite_or_none(self.p_value),
+            "test_rms_px": finite_or_none(self.test_rms_px),
+            "noise_rms_px": finite_or_none(self.noise_rms_px),
             "strongest_factor": self.strongest_factor,
-            "correlation": _finite_or_none(self.correlation),
+            "correlation": finite_or_none(self.correlation),
             "noise_from": self.noise_from,
         }
 
@@ -391,11 +386,11 @@ class Diagnosis:
         return {
             "model_set": self.model_set,
             "baseline": {
-                k: _finite_or_none(v) if v is not None else None for k, v in self.baseline.items()
+                k: finite_or_none(v) if v is not None else None for k, v in self.baseline.items()
             },
             "findings": [f.to_dict() for f in self.findings],
             "held_out": {
-                name: {k: _finite_or_none(v) for k, v in summary.items()}
+                name: {k: finite_or_none(v) for k, v in summary.items()}
                 for name, summary in self.held_out.items()
             },
             "ok": self.ok,

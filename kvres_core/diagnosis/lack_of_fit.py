@@ -43,6 +43,7 @@ import numpy.typing as npt
 from scipy import stats
 from scipy.optimize import least_squares
 
+from kvres_core._types import FloatArray
 from kvres_core.diagnosis.causes import Cause, Measurements, World, apply_causes, predict_changed
 from kvres_core.diagnosis.findings import Unexplained
 from kvres_core.diagnosis.structure import rank_correlation, residual_structure
@@ -50,8 +51,6 @@ from kvres_core.geometry.epipolar import DEFAULT_NOISE_PX, stereo_gaps
 
 __all__ = ["EpipolarNoise", "epipolar_noise", "lack_of_fit", "runs_test", "strongest_factor"]
 
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 
 _COMPONENTS = ("left_du_px", "left_dv_px", "right_du_px", "right_dv_px")
 _GAUSS_MAD = 0.6744897501960817  # median |N(0, 1)|

@@ -19,11 +19,9 @@ import numpy as np
 import numpy.typing as npt
 
 from kvres_core._checks import as_float_array
+from kvres_core._types import BoolArray, FloatArray
 
 __all__ = ["Measurements"]
-
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 
 
 def _optional(value: npt.ArrayLike | None, n: int, name: str) -> FloatArray | None:

@@ -29,6 +29,7 @@ import numpy as np
 import numpy.typing as npt
 
 from kvres_core._checks import as_float_array
+from kvres_core._types import FloatArray
 from kvres_core.arm.jacobian import apply_param_deltas
 from kvres_core.arm.kinematics import forward_kinematics
 from kvres_core.arm.model import ArmModel
@@ -44,8 +45,6 @@ __all__ = [
     "pose_jacobians",
     "with_orientation",
 ]
-
-FloatArray = npt.NDArray[np.float64]
 
 
 def _place(

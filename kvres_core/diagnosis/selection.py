@@ -48,9 +48,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import numpy.typing as npt
 from scipy import stats
 
+from kvres_core._types import BoolArray, FloatArray
 from kvres_core.diagnosis.causes import Cause
 from kvres_core.diagnosis.changepoint import LinearFit, fit_linear, scan_onsets
 from kvres_core.diagnosis.findings import _SCANNED, _SLOPED, DRIVEN, Confound, Driver, Term
@@ -66,9 +66,6 @@ __all__ = [
     "revisit_forms",
     "select",
 ]
-
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 
 
 @dataclass(frozen=True, eq=False)

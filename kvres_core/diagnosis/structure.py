@@ -25,6 +25,8 @@ import numpy as np
 import numpy.typing as npt
 from scipy.stats import rankdata
 
+from kvres_core._checks import finite_or_none
+from kvres_core._types import FloatArray
 from kvres_core.arm.kinematics import forward_kinematics, gravity_torques
 from kvres_core.diagnosis.causes import Cause, Measurements, World, predict_changed, residual_3d
 
@@ -36,7 +38,6 @@ __all__ = [
     "residual_structure",
 ]
 
-FloatArray = npt.NDArray[np.float64]
 
 #: Units of the factors, by name prefix (``joint3`` -> ``joint``).
 FACTOR_UNITS: Mapping[str, str] = {
@@ -94,7 +95,7 @@ class ResidualStructure:
         """JSON-ready lists (NaN as None)."""
 
         def clean(a: FloatArray) -> list[float | None]:
-            return [float(x) if np.isfinite(x) else None for x in a]
+            return [finite_or_none(x) for x in a]
 
         return {
             "pose_id": list(self.pose_id) if self.pose_id is not None else None,

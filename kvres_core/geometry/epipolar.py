@@ -56,6 +56,7 @@ import numpy.typing as npt
 from scipy.optimize import least_squares
 
 from kvres_core._checks import as_float_array
+from kvres_core._types import FloatArray
 from kvres_core.camera import CameraModel
 from kvres_core.geometry.stereo import closest_approach
 
@@ -69,7 +70,6 @@ __all__ = [
     "stereo_gaps",
 ]
 
-FloatArray = npt.NDArray[np.float64]
 
 DEFAULT_WINDOW = 40
 """Pairs on each side (in time) that a pair's field is fitted to."""

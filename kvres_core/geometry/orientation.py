@@ -25,6 +25,7 @@ import numpy as np
 import numpy.typing as npt
 
 from kvres_core._checks import as_float_array
+from kvres_core._types import FloatArray
 
 __all__ = [
     "NormalResidual",
@@ -34,8 +35,6 @@ __all__ = [
     "normal_residual",
     "orientation_errors",
 ]
-
-FloatArray = npt.NDArray[np.float64]
 
 
 def fit_rigid(source: npt.ArrayLike, target: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:

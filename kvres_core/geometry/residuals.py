@@ -25,11 +25,11 @@ import numpy as np
 import numpy.typing as npt
 
 from kvres_core._checks import as_float_array
+from kvres_core._types import FloatArray
 from kvres_core.camera import CameraModel
 
 __all__ = ["DEFAULT_SPEC_MM", "KinematicVisionResidual", "kinematic_vision_residual", "summarize"]
 
-FloatArray = npt.NDArray[np.float64]
 DEFAULT_SPEC_MM = 10.0
 
 

@@ -25,6 +25,7 @@ import numpy as np
 import numpy.typing as npt
 
 from kvres_core._checks import as_float_array
+from kvres_core._types import BoolArray, FloatArray
 from kvres_core.camera import CameraModel
 
 __all__ = [
@@ -34,9 +35,6 @@ __all__ = [
     "refine_points",
     "triangulate",
 ]
-
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 
 
 class ClosestApproach(NamedTuple):

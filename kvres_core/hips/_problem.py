@@ -14,12 +14,12 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from kvres_core._types import FloatArray
 from kvres_core.camera import CameraModel, CameraParametrisation
 from kvres_core.transforms import skew
 
 __all__ = ["Problem", "intrinsic_partials", "left_jacobian", "resolution_maps"]
 
-FloatArray = npt.NDArray[np.float64]
 
 _POSE = ("c_x", "c_y", "c_z", "rot_x", "rot_y", "rot_z")
 _HALF_SCALE = {"full": (1.0, 0.0), "half": (0.5, -0.25)}  # x_half = 0.5 x_full - 0.25

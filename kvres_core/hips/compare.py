@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import numpy.typing as npt
 
+from kvres_core._types import BoolArray, FloatArray
 from kvres_core.geometry.residuals import DEFAULT_SPEC_MM, kinematic_vision_residual, summarize
 from kvres_core.geometry.stereo import triangulate
 from kvres_core.hips.correspondences import RESOLUTIONS, Correspondences, pose_sols
@@ -35,9 +36,6 @@ __all__ = [
     "window_mask",
 ]
 
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
-IntArray = npt.NDArray[np.int64]
 StrArray = npt.NDArray[np.str_]
 
 

@@ -26,6 +26,7 @@ import numpy as np
 import numpy.typing as npt
 
 from kvres_core._checks import as_float_array
+from kvres_core._types import BoolArray, FloatArray, IntArray
 from kvres_core.arm.kinematics import fiducial_in_rover
 from kvres_core.io.dataset import Dataset, Measurement
 
@@ -44,9 +45,6 @@ __all__ = [
     "time_split",
 ]
 
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
-IntArray = npt.NDArray[np.int64]
 StrArray = npt.NDArray[np.str_]
 
 RESOLUTIONS = ("full", "half")

@@ -11,13 +11,13 @@ import numpy.typing as npt
 from scipy.optimize import OptimizeResult, least_squares
 
 from kvres_core._checks import as_float_array
+from kvres_core._types import FloatArray
 from kvres_core.camera import CameraModel, CameraParametrisation
 from kvres_core.camera.params import Subset
 from kvres_core.hips._problem import Problem, resolution_maps
 
 __all__ = ["LOSSES", "CameraFit", "Jacobian", "Loss", "fit_camera"]
 
-FloatArray = npt.NDArray[np.float64]
 Jacobian = Literal["analytic", "numeric"]
 Loss = Literal["linear", "soft_l1", "huber", "cauchy", "arctan"]
 

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from kvres_core._checks import finite_or_none
 from kvres_core.camera.params import Subset
 from kvres_core.geometry.residuals import DEFAULT_SPEC_MM
 from kvres_core.hips.compare import evaluate_model_set
@@ -147,5 +147,5 @@ def mission_refit(
         return held
     test = held.report["test"]
     for key in ("mean_mm_before", "mean_mm_after"):  # JSON has no NaN
-        test[key] = float(test[key]) if math.isfinite(test[key]) else None
+        test[key] = finite_or_none(test[key])
     return held

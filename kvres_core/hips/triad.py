@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from kvres_core._types import FloatArray
 from kvres_core.detection.fiducials import Fiducial
 from kvres_core.geometry.orientation import OrientationErrors, fit_rigid, orientation_errors
 from kvres_core.hips.compare import Evaluation, evaluate_model_set
@@ -20,8 +21,6 @@ from kvres_core.hips.correspondences import Correspondences
 from kvres_core.io.dataset import ModelSet
 
 __all__ = ["TriadErrors", "table_one", "triad_errors"]
-
-FloatArray = npt.NDArray[np.float64]
 
 
 @dataclass(frozen=True, eq=False)

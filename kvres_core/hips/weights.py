@@ -11,10 +11,9 @@ import numpy as np
 import numpy.typing as npt
 
 from kvres_core._checks import as_float_array
+from kvres_core._types import FloatArray
 
 __all__ = ["approach_weights", "target_weights"]
-
-FloatArray = npt.NDArray[np.float64]
 
 
 def target_weights(

@@ -17,20 +17,16 @@ pair's departure from the epipolar field of the others (:mod:`kvres_core.geometr
 applies the rule's thresholds on it: a pose processed alone has only the per-detection verdict.
 
 The automatic verdict uses the shipped rule ``kvres_core/data/acceptance/mbcp-v1.json``
-(:func:`default_rule`) unless another is given; ``benchmarks/fit_acceptance.py`` fits it.
+(:func:`default_rule`, from :mod:`kvres_core.detection.acceptance`) unless another is given;
+``benchmarks/fit_acceptance.py`` fits it.
 """
 
 from __future__ import annotations
 
+from kvres_core.detection.acceptance import DEFAULT_RULE_NAME, default_rule
 from kvres_core.pipeline._batch import process_dataset, save_score_maps
 from kvres_core.pipeline._consistency import judge_dataset
-from kvres_core.pipeline._pose import (
-    DEFAULT_RULE_NAME,
-    ImageLoader,
-    default_rule,
-    load_image,
-    process_pose,
-)
+from kvres_core.pipeline._pose import ImageLoader, load_image, process_pose
 from kvres_core.pipeline._types import (
     CAMERAS,
     CameraResult,

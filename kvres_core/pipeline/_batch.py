@@ -11,11 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
-from kvres_core.detection.acceptance import AcceptanceRule
+from kvres_core.detection.acceptance import AcceptanceRule, default_rule
 from kvres_core.errors import ConfigurationError
 from kvres_core.io.dataset import Dataset, Measurement
 from kvres_core.pipeline._consistency import judge_dataset
-from kvres_core.pipeline._pose import ImageLoader, default_rule, load_image, process_pose
+from kvres_core.pipeline._pose import ImageLoader, load_image, process_pose
 from kvres_core.pipeline._types import DetectOptions, PoseResult
 
 __all__ = ["process_dataset", "save_score_maps"]

@@ -2,28 +2,26 @@
 
 from __future__ import annotations
 
-import functools
-import json
 import math
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import replace
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
+from kvres_core._types import FloatArray
 from kvres_core.arm.kinematics import ArmModel, forward_kinematics
 from kvres_core.camera import CameraModel
-from kvres_core.detection.acceptance import AcceptanceRule, rule_from_dict
+from kvres_core.detection.acceptance import AcceptanceRule, default_rule
 from kvres_core.detection.detector import Detection, detect_fiducial
 from kvres_core.detection.fiducials import Fiducial
 from kvres_core.detection.metrics import DetectionMetrics, detection_metrics
 from kvres_core.detection.plate_normal import measure_plate_normal
 from kvres_core.detection.template import Template, build_template
-from kvres_core.errors import ConfigurationError, KVResError
+from kvres_core.errors import KVResError
 from kvres_core.geometry.orientation import normal_residual
 from kvres_core.geometry.residuals import DEFAULT_SPEC_MM, kinematic_vision_residual
 from kvres_core.geometry.stereo import triangulate
@@ -41,13 +39,9 @@ from kvres_core.pipeline._types import (
 )
 from kvres_core.transforms import apply_transform
 
-__all__ = ["DEFAULT_RULE_NAME", "ImageLoader", "default_rule", "load_image", "process_pose"]
+__all__ = ["ImageLoader", "load_image", "process_pose"]
 
-FloatArray = npt.NDArray[np.float64]
 ImageLoader = Callable[[Path], npt.NDArray[Any]]
-
-DEFAULT_RULE_NAME = "mbcp-v1"
-
 
 # --- inputs -----------------------------------------------------------------------------------
 
@@ -60,23 +54,6 @@ def load_image(path: Path) -> npt.NDArray[Any]:
     if Path(path).suffix.lower() in (".img", ".lbl"):
         return np.asarray(read_pds(path))
     return np.asarray(read_png(path))
-
-
-@functools.cache
-def _shipped_rule(name: str) -> AcceptanceRule:
-    files = resources.files("kvres_core") / "data" / "acceptance" / f"{name}.json"
-    try:
-        text = files.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigurationError(
-            f"acceptance rule {name!r} is not shipped (no data/acceptance/{name}.json)"
-        ) from None
-    return rule_from_dict(json.loads(text), source=f"{name}.json")
-
-
-def default_rule(name: str = DEFAULT_RULE_NAME) -> AcceptanceRule:
-    """The acceptance rule shipped as ``kvres_core/data/acceptance/NAME.json``."""
-    return _shipped_rule(name)
 
 
 # --- one pose ---------------------------------------------------------------------------------

@@ -32,6 +32,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from kvres_core._checks import finite_or_none
 from kvres_core.detection.metrics import METRIC_NAMES
 from kvres_core.geometry.residuals import summarize
 from kvres_core.io.dataset import (
@@ -95,12 +96,6 @@ when both cameras are); the metrics are those of
 ``residual_mm`` is the fiducial's kinematic-vision residual."""
 
 
-def _number(value: float) -> float | None:
-    """A JSON number, or None for NaN and infinities."""
-    value = float(value)
-    return value if math.isfinite(value) else None
-
-
 # --- the detection table -------------------------------------------------------------------
 
 
@@ -138,20 +133,20 @@ def _row(
         verdict=_camera_verdict(c),
         stereo_verdict=f.verdict,
         reason=reason,
-        predicted_sample=_number(c.predicted_uv[0]),
-        predicted_line=_number(c.predicted_uv[1]),
-        detected_sample=_number(c.detected_uv[0]),
-        detected_line=_number(c.detected_uv[1]),
-        score=_number(c.score),
-        residual_mm=_number(f.residual_mm),
+        predicted_sample=finite_or_none(c.predicted_uv[0]),
+        predicted_line=finite_or_none(c.predicted_uv[1]),
+        detected_sample=finite_or_none(c.detected_uv[0]),
+        detected_line=finite_or_none(c.detected_uv[1]),
+        score=finite_or_none(c.score),
+        residual_mm=finite_or_none(f.residual_mm),
         over_spec=f.over_spec,
     )
     if c.metrics is not None:
         values = c.metrics.as_dict()
-        row.update({name: _number(values[name]) for name in METRIC_NAMES})
+        row.update({name: finite_or_none(values[name]) for name in METRIC_NAMES})
     else:  # a measured position: the pair's own metrics only
-        row["ray_gap_mm"] = _number(1000.0 * f.ray_gap_m)
-        row["epipolar_departure_px"] = _number(f.epipolar_departure_px)
+        row["ray_gap_mm"] = finite_or_none(1000.0 * f.ray_gap_m)
+        row["epipolar_departure_px"] = finite_or_none(f.epipolar_departure_px)
     return row
 
 
@@ -284,10 +279,10 @@ def model_set_summary(
     out: dict[str, Any] = {
         "detected": len(found),
         "accepted": len(accepted),
-        "mean_mm": _number(stats["mean_mm"]),
-        "median_mm": _number(stats["median_mm"]),
-        "p95_mm": _number(stats["p95_mm"]),
-        "frac_over_spec": _number(stats["frac_over_spec"]),
+        "mean_mm": finite_or_none(stats["mean_mm"]),
+        "median_mm": finite_or_none(stats["median_mm"]),
+        "p95_mm": finite_or_none(stats["p95_mm"]),
+        "frac_over_spec": finite_or_none(stats["frac_over_spec"]),
     }
     orientation = orientation_summary(results, orientation_spec_deg=orientation_spec_deg)
     if orientation is not None:
@@ -361,7 +356,7 @@ def accepted_measurements(results: Sequence[PoseResult]) -> list[Measurement]:
             if not f.accepted:
                 continue
             for c in (f.left, f.right):
-                score = float(c.score) if math.isfinite(c.score) else None
+                score = finite_or_none(c.score)
                 out.append(
                     Measurement(
                         result.pose_id,

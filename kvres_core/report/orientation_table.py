@@ -16,7 +16,6 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-import numpy.typing as npt
 
 from kvres_core.detection.fiducials import Fiducial
 from kvres_core.geometry.orientation import fit_rigid, orientation_errors
@@ -24,7 +23,6 @@ from kvres_core.pipeline import PoseResult
 
 __all__ = ["plate_table_one"]
 
-FloatArray = npt.NDArray[np.float64]
 _DEG = 180.0 / np.pi
 
 

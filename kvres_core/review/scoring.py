@@ -41,6 +41,8 @@ import numpy as np
 import numpy.typing as npt
 from scipy import stats
 
+from kvres_core._types import FloatArray
+
 __all__ = [
     "AUTO_VERDICTS",
     "REVIEWER_VERDICTS",
@@ -60,7 +62,6 @@ __all__ = [
     "score_tables",
 ]
 
-FloatArray = npt.NDArray[np.float64]
 
 REVIEWER_VERDICTS = ("found", "not_found", "unsure")
 """A reviewer's verdicts; the first two are *decisive*."""

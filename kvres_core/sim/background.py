@@ -25,11 +25,11 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from kvres_core._types import FloatArray
 from kvres_core.sim.scene import Box, Cylinder, Lighting, Primitive, composite
 
 __all__ = ["BackgroundLayers", "Site", "background_layers", "mer_rover_parts", "render_background"]
 
-FloatArray = npt.NDArray[np.float64]
 
 _TEXTURE_SIZE = 1024
 _TEXEL_M = 0.006

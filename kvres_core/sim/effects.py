@@ -44,8 +44,8 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import numpy.typing as npt
 
+from kvres_core._types import FloatArray
 from kvres_core.errors import ConfigurationError
 
 __all__ = [
@@ -60,8 +60,6 @@ __all__ = [
     "parse_effect",
     "parse_effects",
 ]
-
-FloatArray = npt.NDArray[np.float64]
 
 
 @dataclass(frozen=True)

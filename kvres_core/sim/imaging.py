@@ -30,7 +30,7 @@ __all__ = [
     "quantise",
 ]
 
-FloatArray = npt.NDArray[np.float32]
+Float32Array = npt.NDArray[np.float32]
 
 
 @dataclass(frozen=True)
@@ -78,7 +78,7 @@ class Exposure:
     noise: bool = True
 
 
-def blur(image: npt.NDArray[np.floating], sigma_px: float) -> FloatArray:
+def blur(image: npt.NDArray[np.floating], sigma_px: float) -> Float32Array:
     """Gaussian blur with standard deviation ``sigma_px`` (no-op when 0), float32 out."""
     out = np.asarray(image, dtype=np.float32)
     if sigma_px <= 0.0:
@@ -91,7 +91,7 @@ def blur(image: npt.NDArray[np.floating], sigma_px: float) -> FloatArray:
     )
 
 
-def downsample_2x2(image: npt.NDArray[np.floating]) -> FloatArray:
+def downsample_2x2(image: npt.NDArray[np.floating]) -> Float32Array:
     """Exact 2x2 block average: (2H, 2W) -> (H, W).
 
     Pixel (i, j) of the result is the mean of full-resolution pixels 2i..2i+1, 2j..2j+1, so a
@@ -110,7 +110,7 @@ def expose(
     exposure: Exposure,
     sensor: Sensor,
     rng: np.random.Generator,
-) -> FloatArray:
+) -> Float32Array:
     """Radiance to DN (float32, not yet rounded): signal, haze, photon and read noise.
 
     Parameters

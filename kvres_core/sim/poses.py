@@ -25,6 +25,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.optimize import least_squares
 
+from kvres_core._types import FloatArray
 from kvres_core.arm.kinematics import forward_kinematics
 from kvres_core.camera import CameraModel
 from kvres_core.sim.background import mer_rover_parts
@@ -32,7 +33,6 @@ from kvres_core.sim.world import Rig
 
 __all__ = ["POSE_KINDS", "PoseSample", "lab_poses", "sample_poses"]
 
-FloatArray = npt.NDArray[np.float64]
 
 POSE_KINDS = ("placement", "edge_on", "out_of_view")
 _MI_AXIS = np.array([0.0, 0.0, 1.0])  # the MI looks along the turret frame's z (MER_FACTS §4)

@@ -31,6 +31,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.interpolate import CubicSpline
 
+from kvres_core._types import FloatArray
 from kvres_core.camera import CameraModel
 from kvres_core.sim.background import (
     BackgroundLayers,
@@ -57,8 +58,6 @@ __all__ = [
     "build_scene",
     "fiducial_truth",
 ]
-
-FloatArray = npt.NDArray[np.float64]
 
 
 def _model_key(model: CameraModel) -> tuple[float, ...]:

@@ -17,7 +17,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import numpy.typing as npt
 
 from kvres_core.errors import ConfigurationError
 from kvres_core.sim.background import Site
@@ -34,7 +33,6 @@ __all__ = [
     "sun_direction",
 ]
 
-FloatArray = npt.NDArray[np.float64]
 
 NUISANCES = (
     "specular",

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from kvres_core._types import FloatArray
 from kvres_core.detection.fiducials import Fiducial
 
 __all__ = [
@@ -29,8 +30,6 @@ __all__ = [
     "composite",
     "lambert",
 ]
-
-FloatArray = npt.NDArray[np.float64]
 
 
 @dataclass(frozen=True)

@@ -16,14 +16,12 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from kvres_core._types import BoolArray, FloatArray
 from kvres_core.camera import CameraModel
 from kvres_core.sim.scene import Lighting, Plate, Primitive, composite
 from kvres_core.sim.windows import PixelBox
 
 __all__ = ["render_plate_window"]
-
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 
 
 def render_plate_window(

@@ -16,13 +16,12 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from kvres_core._types import BoolArray, FloatArray
 from kvres_core.camera import CameraModel
 from kvres_core.sim.scene import Cylinder, Plate, Primitive
 
 __all__ = ["PixelBox", "SampleGrid", "plate_window", "primitive_windows", "shadow_windows"]
 
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 
 PixelBox = tuple[int, int, int, int]  # (x0, y0, x1, y1): columns x0:x1, rows y0:y1
 

@@ -18,8 +18,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import numpy.typing as npt
 
+from kvres_core._types import FloatArray
 from kvres_core.arm.kinematics import ArmModel, Pose, apply_arm_changes, mer_arm
 from kvres_core.camera import CAHV, CAHVOR, CAHVORE, CameraModel, rotate_model, translate_model
 from kvres_core.detection.fiducials import Fiducial, mbcp, triad
@@ -36,7 +36,6 @@ __all__ = [
     "true_world",
 ]
 
-FloatArray = npt.NDArray[np.float64]
 
 #: The real MER-1 (Opportunity) front hazcam left model, SN 120 (reference/README.md).
 MER1_FHAZ_LEFT = CAHVORE(

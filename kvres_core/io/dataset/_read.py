@@ -15,6 +15,7 @@ from typing import Any, cast
 import numpy as np
 
 from kvres_core import _json_lines
+from kvres_core._checks import finite_or_none
 from kvres_core.arm.kinematics import ArmModel, arm_from_dict
 from kvres_core.camera import CameraModel, parse_model
 from kvres_core.detection.fiducials import Fiducial, fiducials_from_json
@@ -371,7 +372,7 @@ def _parse_float(text: str) -> float | None:
         value = float(text)
     except ValueError:
         return None
-    return value if np.isfinite(value) else None
+    return finite_or_none(value)
 
 
 def _read_measurements(
