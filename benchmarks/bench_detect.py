@@ -73,7 +73,7 @@ from kvres_core.detection.metrics import (
     ring_minor_radius_px,
 )
 from kvres_core.detection.score_maps import coarse_map, fine_cells, fine_map, search_points
-from kvres_core.detection.template import _rings_in_tool, build_template
+from kvres_core.detection.template import build_template, clear_template_cache
 from kvres_core.geometry.epipolar import epipolar_departures
 from kvres_core.geometry.stereo import triangulate
 from kvres_core.io.dataset import Dataset, read_dataset, read_image
@@ -173,7 +173,7 @@ def stage_seconds(
     shift = (float(i - half), float(j - half))
 
     def cold() -> Any:
-        _rings_in_tool.cache_clear()  # what depends only on the fiducial, made anew
+        clear_template_cache()  # what depends only on the fiducial, made anew
         return build()
 
     stages: dict[str, Callable[[], Any]] = {

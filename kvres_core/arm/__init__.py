@@ -11,13 +11,13 @@ Modules and their public names (import them from the module):
 ``kinematics``
     Arm model: standard Denavit-Hartenberg kinematics with a first-order gravity-deflection
     term.
-    MER_TOOLS, ArmModel, Joint, Kinematics, Pose, apply_arm_changes, arm_from_dict, arm_to_dict,
-    attitude_from_gravity, centres_of_mass, dh_frames, fiducial_in_rover, forward_kinematics,
-    gravity_torques, gravity_vector, mer_arm, mer_tool, mer_tool_from_frame, read_arm,
-    torques_from_frames, within_limits, write_arm
+    MER_TOOLS, ArmModel, Joint, Kinematics, RigidPose, apply_arm_changes, arm_from_dict,
+    arm_to_dict, attitude_from_gravity, centres_of_mass, dh_frames, fiducial_in_rover,
+    flat_inputs, forward_kinematics, gravity_torques, gravity_vector, mer_arm, mer_tool,
+    mer_tool_from_frame, read_arm, torques_from_frames, within_limits, write_arm
 ``model``
-    The arm model as data: :class:`Joint`, :class:`Pose`, :class:`ArmModel` and ``arm.json``
-    I/O.
-    CONVENTION, MARS_GRAVITY_M_S2, ArmModel, Joint, Pose, arm_from_dict, arm_to_dict, read_arm,
-    write_arm
+    The arm model as data: :class:`Joint`, :class:`RigidPose`, :class:`ArmModel` and
+    ``arm.json`` I/O.
+    CONVENTION, MARS_GRAVITY_M_S2, ArmModel, Joint, RigidPose, arm_from_dict, arm_to_dict,
+    read_arm, write_arm
 """

@@ -47,10 +47,10 @@ import numpy.typing as npt
 from kvres_core._checks import as_float_array
 from kvres_core._types import FloatArray
 from kvres_core.arm.kinematics import (
-    _flatten,
     apply_arm_changes,
     centres_of_mass,
     dh_frames,
+    flat_inputs,
     torques_from_frames,
 )
 from kvres_core.arm.model import ArmModel
@@ -109,7 +109,7 @@ class _State:
         attitude_rad: npt.ArrayLike | None,
         deflection: bool,
     ) -> None:
-        q, self.gravity, self.lead = _flatten(arm, joint_angles, attitude_rad)
+        q, self.gravity, self.lead = flat_inputs(arm, joint_angles, attitude_rad)
         self.x_tool = as_float_array(xyz_in_tool, (3,), name="xyz_in_tool")
         self.arm = arm
         self.deflection = deflection

@@ -40,7 +40,7 @@ from kvres_core._types import FloatArray
 from kvres_core.arm.model import (
     ArmModel,
     Joint,
-    Pose,
+    RigidPose,
     arm_from_dict,
     arm_to_dict,
     read_arm,
@@ -53,7 +53,7 @@ __all__ = [
     "ArmModel",
     "Joint",
     "Kinematics",
-    "Pose",
+    "RigidPose",
     "apply_arm_changes",
     "arm_from_dict",
     "arm_to_dict",
@@ -61,6 +61,7 @@ __all__ = [
     "centres_of_mass",
     "dh_frames",
     "fiducial_in_rover",
+    "flat_inputs",
     "forward_kinematics",
     "gravity_torques",
     "gravity_vector",
@@ -99,7 +100,7 @@ _MER_FRAMES = {
 # --- MER IDD --------------------------------------------------------------------------------
 
 
-def mer_tool(name: str) -> Pose:
+def mer_tool(name: str) -> RigidPose:
     """The pose of a MER IDD tool in the turret (last DH) frame.
 
     ``tool`` = {xyz_m: [L sin θ, 0, L cos θ], rpy_rad: [0, θ, 0]} (MER_FACTS §3, §4).
@@ -108,7 +109,7 @@ def mer_tool(name: str) -> Pose:
     if key not in MER_TOOLS:
         raise ValueError(f"tool must be one of {sorted(MER_TOOLS)}, got {name!r}")
     length_m, theta_rad = MER_TOOLS[key]
-    return Pose(
+    return RigidPose(
         xyz_m=(length_m * float(np.sin(theta_rad)), 0.0, length_m * float(np.cos(theta_rad))),
         rpy_rad=(0.0, theta_rad, 0.0),
     )
@@ -263,9 +264,10 @@ def torques_from_frames(arm: ArmModel, frames: FloatArray, gravity: FloatArray) 
     return np.asarray(np.einsum("mja,mja->mj", z_prev, moment), dtype=np.float64)
 
 
-def _flatten(
+def flat_inputs(
     arm: ArmModel, joint_angles: npt.ArrayLike, attitude_rad: npt.ArrayLike | None
 ) -> tuple[FloatArray, FloatArray, tuple[int, ...]]:
+    """Joint angles as (M, J), gravity vectors as (M, 3) and the leading shape of the poses."""
     q = _joint_angles(arm, joint_angles)
     lead = q.shape[:-1]
     att = _attitude(attitude_rad, lead)
@@ -287,7 +289,7 @@ def gravity_torques(
     attitude_rad : (2,) or (..., 2) array_like, optional
         Rover (roll, pitch); level when absent.
     """
-    q, g, lead = _flatten(arm, joint_angles, attitude_rad)
+    q, g, lead = flat_inputs(arm, joint_angles, attitude_rad)
     frames = dh_frames(arm, q + arm.theta_offset_rad)
     return torques_from_frames(arm, frames, g).reshape(*lead, arm.n_joints)
 
@@ -316,7 +318,7 @@ def forward_kinematics(
     Kinematics
         Frames (..., J+1, 4, 4), tool (..., 4, 4), DH angles used and deflections (..., J).
     """
-    q, g, lead = _flatten(arm, joint_angles, attitude_rad)
+    q, g, lead = flat_inputs(arm, joint_angles, attitude_rad)
     theta0 = q + arm.theta_offset_rad
     frames = dh_frames(arm, theta0)
     if deflection:
@@ -444,15 +446,15 @@ def apply_arm_changes(
     t_base = _vector3(base_translation, "base_translation")
     if r_base is not None:
         rotated = matrix_from_rotvec(r_base) @ base.rotation()
-        base = Pose(xyz_m=base.xyz_m, rpy_rad=_rpy_tuple(rotated))
+        base = RigidPose(xyz_m=base.xyz_m, rpy_rad=_rpy_tuple(rotated))
     if t_base is not None:
-        base = Pose(xyz_m=_add(base.xyz_m, t_base), rpy_rad=base.rpy_rad)
+        base = RigidPose(xyz_m=_add(base.xyz_m, t_base), rpy_rad=base.rpy_rad)
     t_tool = _vector3(tool_translation, "tool_translation")
     r_tool = _vector3(tool_rotation, "tool_rotation")
     if t_tool is not None:
-        tool = Pose(xyz_m=_add(tool.xyz_m, tool.rotation() @ t_tool), rpy_rad=tool.rpy_rad)
+        tool = RigidPose(xyz_m=_add(tool.xyz_m, tool.rotation() @ t_tool), rpy_rad=tool.rpy_rad)
     if r_tool is not None:
-        tool = Pose(
+        tool = RigidPose(
             xyz_m=tool.xyz_m, rpy_rad=_rpy_tuple(tool.rotation() @ matrix_from_rotvec(r_tool))
         )
     return dataclasses.replace(arm, joints=tuple(joints), base=base, tool=tool)

@@ -1,4 +1,4 @@
-"""The arm model as data: :class:`Joint`, :class:`Pose`, :class:`ArmModel` and ``arm.json`` I/O.
+"""The arm model as data: :class:`Joint`, :class:`RigidPose`, :class:`ArmModel`, ``arm.json`` I/O.
 
 ``arm.json`` (``spec/dataset-v1.md``) holds a standard-DH arm::
 
@@ -40,7 +40,7 @@ __all__ = [
     "MARS_GRAVITY_M_S2",
     "ArmModel",
     "Joint",
-    "Pose",
+    "RigidPose",
     "arm_from_dict",
     "arm_to_dict",
     "read_arm",
@@ -54,7 +54,7 @@ MARS_GRAVITY_M_S2 = 3.71
 
 
 @dataclass(frozen=True)
-class Pose:
+class RigidPose:
     """A rigid pose: position ``xyz_m`` and rotation R = Rz(y) · Ry(p) · Rx(r) from ``rpy_rad``."""
 
     xyz_m: Vector3 = (0.0, 0.0, 0.0)
@@ -95,8 +95,8 @@ class ArmModel:
 
     name: str
     joints: tuple[Joint, ...]
-    base: Pose = Pose()
-    tool: Pose = Pose()
+    base: RigidPose = RigidPose()
+    tool: RigidPose = RigidPose()
     gravity_m_s2: float = MARS_GRAVITY_M_S2
     convention: str = CONVENTION
 
@@ -168,9 +168,9 @@ def _mapping(value: Any, where: str, field: str) -> dict[str, Any]:
     return value
 
 
-def _pose(value: Any, where: str, field: str) -> Pose:
+def _pose(value: Any, where: str, field: str) -> RigidPose:
     data = _mapping(value, where, field)
-    return Pose(
+    return RigidPose(
         xyz_m=_vector(data.get("xyz_m", [0.0, 0.0, 0.0]), where, f"{field}.xyz_m", "metres"),
         rpy_rad=_vector(data.get("rpy_rad", [0.0, 0.0, 0.0]), where, f"{field}.rpy_rad", "radians"),
     )
@@ -242,7 +242,7 @@ def arm_from_dict(data: Any, *, where: str = "arm.json") -> ArmModel:
     )
 
 
-def _pose_dict(pose: Pose) -> dict[str, list[float]]:
+def _pose_dict(pose: RigidPose) -> dict[str, list[float]]:
     return {"xyz_m": list(pose.xyz_m), "rpy_rad": list(pose.rpy_rad)}
 
 

@@ -41,5 +41,6 @@ Modules and their public names (import them from the module):
     patch_quantiles, sample_image, score_shifts, search_points, steps_at
 ``template``
     Directed-edge templates of ring fiducials, projected with no rectification.
-    CameraLike, Resolution, Template, build_template, build_templates, view_geometry
+    CameraLike, Resolution, Template, build_template, build_templates, clear_template_cache,
+    view_geometry
 """

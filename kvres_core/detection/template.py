@@ -46,6 +46,7 @@ __all__ = [
     "Template",
     "build_template",
     "build_templates",
+    "clear_template_cache",
     "view_geometry",
 ]
 
@@ -209,6 +210,11 @@ def _rings_in_tool(
     points = np.concatenate(parts)
     points.flags.writeable = False
     return points
+
+
+def clear_template_cache() -> None:
+    """Forget the cached ring points, so the next build is a cold one (for benchmarks)."""
+    _rings_in_tool.cache_clear()
 
 
 def _rings_in_rover(

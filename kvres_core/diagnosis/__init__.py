@@ -21,8 +21,8 @@ Modules and their public names (import them from the module):
     split_train_test
 ``findings``
     What a diagnosis found: the terms of its model, the findings and the result.
-    DRIVEN, FORMS, Confound, Diagnosis, Driver, Finding, Term, Unexplained, held_out_summary,
-    split_train_test
+    DRIFTING_FORMS, DRIVEN, FORMS, SCANNED_FORMS, SLOPED_FORMS, Confound, Diagnosis, Driver,
+    Finding, Term, Unexplained, held_out_summary, split_train_test
 ``lack_of_fit``
     What the extended model still leaves: a lack-of-fit test against the detector's own noise.
     EpipolarNoise, epipolar_noise, lack_of_fit, runs_test, strongest_factor

@@ -72,10 +72,10 @@ from kvres_core.diagnosis.causes import (
 )
 from kvres_core.diagnosis.changepoint import LinearFit, fit_linear, gate, robust_covariance
 from kvres_core.diagnosis.findings import (
-    _DRIFTING,
-    _SCANNED,
+    DRIFTING_FORMS,
     DRIVEN,
     FORMS,
+    SCANNED_FORMS,
     Confound,
     Diagnosis,
     Driver,
@@ -112,10 +112,12 @@ def _changes(
     at = 0
     for term in terms:
         k, h = term.cause.size, term.cause.kind.step
-        step, ramp = gate(prob.sol, term.onset if term.form in _SCANNED else None, scale=prob.scale)
+        step, ramp = gate(
+            prob.sol, term.onset if term.form in SCANNED_FORMS else None, scale=prob.scale
+        )
         value = step[:, None] * (coef[at : at + k] * h)
         at += k
-        if term.form in _DRIFTING:
+        if term.form in DRIFTING_FORMS:
             value = value + ramp[:, None] * (coef[at : at + k] * h)
             at += k
         elif term.form == DRIVEN and term.driver is not None:
@@ -216,7 +218,7 @@ def _unscale(
     """Value and its error, and the rate (per sol, or per unit of the driver) and its error."""
     k, step = term.cause.size, term.cause.kind.step
     value, value_se = coef[:k] * step, se[:k] * step
-    if term.form in _DRIFTING:
+    if term.form in DRIFTING_FORMS:
         unit = prob.scale
     elif term.form == DRIVEN and term.driver is not None:
         unit = prob.drivers[term.driver].scale
@@ -273,7 +275,7 @@ def _drafts(
     final = prob.fit(terms)
     coef, sigma2, r_train = _refine(prob, terms, final, world, meas, iterations=refine_iterations)
     strength = [prob.fit(terms[:i] + terms[i + 1 :]).rss - final.rss for i in range(len(terms))]
-    widths = [n_params([t], prob) - (1 if t.form in _SCANNED else 0) for t in terms]
+    widths = [n_params([t], prob) - (1 if t.form in SCANNED_FORMS else 0) for t in terms]
     offsets = np.cumsum([0, *widths])
     # the larger of the Gaussian and the pose-cluster sandwich standard errors: detector
     # noise grows with range and foreshortening, correlated with some causes' leverage

@@ -25,8 +25,11 @@ from kvres_core.diagnosis.causes import Cause, World, apply_causes
 from kvres_core.diagnosis.changepoint import gate
 
 __all__ = [
+    "DRIFTING_FORMS",
     "DRIVEN",
     "FORMS",
+    "SCANNED_FORMS",
+    "SLOPED_FORMS",
     "Confound",
     "Diagnosis",
     "Driver",
@@ -41,9 +44,12 @@ __all__ = [
 FORMS = ("constant", "step", "drift", "step_drift")
 DRIVEN = "driven"
 """The form of a cause that follows a pose factor: value = estimate + per_unit (f - reference)."""
-_SCANNED = ("step", "step_drift")
-_DRIFTING = ("drift", "step_drift")
-_SLOPED = ("drift", "step_drift", DRIVEN)  # forms with a second block of k columns
+SCANNED_FORMS = ("step", "step_drift")
+"""Forms with an onset scanned over the sols."""
+DRIFTING_FORMS = ("drift", "step_drift")
+"""Forms with a rate per sol."""
+SLOPED_FORMS = ("drift", "step_drift", DRIVEN)
+"""Forms with a second block of k columns in the design matrix."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -81,9 +87,9 @@ class Term:
 
         ``drive`` (N,) is the standardised factor z of :class:`Driver` (driven form only).
         """
-        step, ramp = gate(sol, self.onset if self.form in _SCANNED else None, scale=scale)
+        step, ramp = gate(sol, self.onset if self.form in SCANNED_FORMS else None, scale=scale)
         cols = [jac * step[:, None, None]]
-        if self.form in _DRIFTING:
+        if self.form in DRIFTING_FORMS:
             cols.append(jac * ramp[:, None, None])
         elif self.form == DRIVEN:
             if drive is None:

@@ -53,7 +53,14 @@ from scipy import stats
 from kvres_core._types import BoolArray, FloatArray
 from kvres_core.diagnosis.causes import Cause
 from kvres_core.diagnosis.changepoint import LinearFit, fit_linear, scan_onsets
-from kvres_core.diagnosis.findings import _SCANNED, _SLOPED, DRIVEN, Confound, Driver, Term
+from kvres_core.diagnosis.findings import (
+    DRIVEN,
+    SCANNED_FORMS,
+    SLOPED_FORMS,
+    Confound,
+    Driver,
+    Term,
+)
 
 __all__ = [
     "Option",
@@ -137,7 +144,7 @@ def n_params(terms: Sequence[Term], prob: Problem) -> int:
     """Number of parameters of ``terms``: k per value, k more for a drift or a driver, 1 per
     onset."""
     return sum(
-        t.cause.size * (2 if t.form in _SLOPED else 1) + (1 if t.form in _SCANNED else 0)
+        t.cause.size * (2 if t.form in SLOPED_FORMS else 1) + (1 if t.form in SCANNED_FORMS else 0)
         for t in terms
     )
 
@@ -158,8 +165,8 @@ def options_of(prob: Problem, terms: Sequence[Term], cause: Cause) -> list[Optio
         crit = prob.criterion(fit.rss, base + 2 * k, len(prob.drivers))
         out.append(Option(term, fit, crit, 2 * k, 1))
     for form in prob.forms:
-        extra = k * (2 if form in _SLOPED else 1)
-        if form in _SCANNED:
+        extra = k * (2 if form in SLOPED_FORMS else 1)
+        if form in SCANNED_FORMS:
             try:
                 scan = scan_onsets(
                     fixed,
@@ -265,7 +272,7 @@ def rescan(prob: Problem, terms: list[Term]) -> tuple[list[Term], dict[int, Any]
     scans: dict[int, Any] = {}
     tr = prob.train
     for i, term in enumerate(out):
-        if term.form not in _SCANNED:
+        if term.form not in SCANNED_FORMS:
             continue
         others = out[:i] + out[i + 1 :]
         scan = scan_onsets(

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from kvres_core._types import FloatArray
-from kvres_core.arm.kinematics import ArmModel, Pose, apply_arm_changes, mer_arm
+from kvres_core.arm.kinematics import ArmModel, RigidPose, apply_arm_changes, mer_arm
 from kvres_core.camera import CAHV, CAHVOR, CAHVORE, CameraModel, rotate_model, translate_model
 from kvres_core.detection.fiducials import Fiducial, mbcp, triad
 from kvres_core.errors import ConfigurationError
@@ -178,7 +178,7 @@ def lab_rig(*, baseline_m: float = 0.2) -> Rig:
     degrees. The lab frame follows the rover frame's convention (+x forward, +z down).
     """
     arm = mer_arm("mera", tool="mb")
-    arm = dataclasses.replace(arm, base=Pose(xyz_m=(0.9, 0.0, 0.0), rpy_rad=(0.0, 0.0, 0.0)))
+    arm = dataclasses.replace(arm, base=RigidPose(xyz_m=(0.9, 0.0, 0.0), rpy_rad=(0.0, 0.0, 0.0)))
     look = (np.cos(np.radians(30.0)), 0.0, np.sin(np.radians(30.0)))
     models = []
     for y in (-baseline_m / 2.0, baseline_m / 2.0):

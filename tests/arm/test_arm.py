@@ -16,7 +16,7 @@ from kvres_core.arm.kinematics import (
     MER_TOOLS,
     ArmModel,
     Joint,
-    Pose,
+    RigidPose,
     apply_arm_changes,
     arm_from_dict,
     arm_to_dict,
@@ -92,7 +92,7 @@ def test_optional_fields_take_documented_defaults() -> None:
     )
     assert arm.joints[0] == Joint(name="joint1", a_m=1.0, alpha_rad=0.0, d_m=0.0)
     assert arm.gravity_m_s2 == 3.71
-    assert arm.base == Pose() and arm.tool == Pose()
+    assert arm.base == RigidPose() and arm.tool == RigidPose()
 
 
 def _good() -> dict:
