@@ -310,6 +310,67 @@ def fit_acceptance(
         ``fitted_on`` holds ``n``, ``n_correct``, ``type1``, ``type2`` on the training data and
         ``feasible`` (False when no rule other than rejecting everything met the target).
     """
+    _check_fit_arguments(target_type1, confidence, guard_quantile, n_candidates)
+    fixed = dict(fixed or {})
+    metric_names = _fit_metric_names(metrics, metric_names, fixed)
+    columns = _table(metrics, [*metric_names, *fixed])
+    n = next(iter(columns.values())).shape[0]
+    labels = _labels(correct, n, "correct")
+    base = _ok_column(metrics, n)
+    for m, threshold in fixed.items():
+        base &= threshold.passes(columns[m])
+
+    # Guards: each metric starts at the threshold that rejects guard_quantile of the correct
+    # training detections, so a detection unlike every correct one in some respect is
+    # rejected even when the training set held no false detection of that kind.
+    good = base & labels
+    grids = {
+        m: _Candidates.make(columns[m], METRIC_SENSE[m], base, good, n_candidates, guard_quantile)
+        for m in metric_names
+    }
+    search = _Search(base, labels, confidence, grids, {m: g.floor for m, g in grids.items()})
+    accepted = search.tighten(target_type1)
+    accepted = search.loosen(accepted, target_type1, max_rounds)
+
+    thresholds = {
+        m: Threshold(METRIC_SENSE[m], float(grids[m].values[search.state[m] - 1]))
+        for m in metric_names
+        if search.state[m] > 0
+    }
+    thresholds.update(fixed)
+    report = _report(accepted, labels, None)
+    provenance = _provenance(fitted_on, report, search.type1(accepted), target_type1, confidence)
+    provenance.update(
+        metrics=list(metric_names), fixed={m: {t.sense: t.value} for m, t in fixed.items()}
+    )
+    return AcceptanceRule(name, version, float(target_type1), thresholds, provenance)
+
+
+def _provenance(
+    fitted_on: Mapping[str, Any] | None,
+    report: AcceptanceReport,
+    type1_bound: float,
+    target_type1: float,
+    confidence: float | None,
+) -> dict[str, Any]:
+    """``fitted_on`` with the training counts and rates."""
+    provenance = dict(fitted_on or {})
+    provenance.update(
+        n=report.n,
+        n_correct=report.n_correct,
+        n_accepted=report.n_accepted,
+        type1=report.type1,
+        type1_bound=type1_bound,
+        confidence=confidence,
+        type2=report.type2,
+        feasible=bool(report.n_accepted > 0 and type1_bound <= target_type1),
+    )
+    return provenance
+
+
+def _check_fit_arguments(
+    target_type1: float, confidence: float | None, guard_quantile: float, n_candidates: int
+) -> None:
     if not 0.0 <= target_type1 < 1.0:
         raise ValueError(f"target_type1 must be in [0, 1), got {target_type1!r}")
     if confidence is not None and not 0.0 < confidence < 1.0:
@@ -318,7 +379,15 @@ def fit_acceptance(
         raise ValueError(f"guard_quantile must be in [0, 0.5), got {guard_quantile!r}")
     if n_candidates < 2:
         raise ValueError(f"n_candidates must be at least 2, got {n_candidates!r}")
-    fixed = dict(fixed or {})
+
+
+def _fit_metric_names(
+    metrics: Mapping[str, npt.ArrayLike],
+    metric_names: Sequence[str] | None,
+    fixed: Mapping[str, Threshold],
+) -> list[str]:
+    """The metrics to fit: the given or default ones, less the fixed; checked against
+    :data:`METRIC_SENSE`."""
     if metric_names is None:
         metric_names = [
             m
@@ -336,32 +405,39 @@ def fit_acceptance(
             f"fixed thresholds {wrong_sense!r} have the wrong sense; "
             f"expected {[METRIC_SENSE[m] for m in wrong_sense]!r}"
         )
-    metric_names = [m for m in metric_names if m not in fixed]
-    unknown = [m for m in metric_names if m not in METRIC_SENSE]
+    names = [m for m in metric_names if m not in fixed]
+    unknown = [m for m in names if m not in METRIC_SENSE]
     if unknown:
         raise ValueError(
             f"metric_names has unknown metrics {unknown!r}; known: {list(METRIC_SENSE)!r}"
         )
-    if not metric_names:
+    if not names:
         raise ValueError("metrics has no usable metric column")
-    columns = _table(metrics, [*metric_names, *fixed])
-    n = next(iter(columns.values())).shape[0]
-    labels = _labels(correct, n, "correct")
-    base = _ok_column(metrics, n)
-    for m, threshold in fixed.items():
-        base &= threshold.passes(columns[m])
+    return names
 
-    # passes[m][c]: which rows pass candidate c of metric m; candidate 0 = no threshold.
-    # Guards: each metric starts at the threshold that rejects guard_quantile of the correct
-    # training detections, so a detection unlike every correct one in some respect is
-    # rejected even when the training set held no false detection of that kind.
-    good = base & labels
-    candidates: dict[str, FloatArray] = {}
-    passes: dict[str, BoolArray] = {}
-    floor: dict[str, int] = {}
-    for m in metric_names:
-        values = columns[m]
-        sense = METRIC_SENSE[m]
+
+@dataclass(frozen=True)
+class _Candidates:
+    """One metric's candidate thresholds, loose to tight, and which rows pass each.
+
+    ``passes[c]`` are the rows passing candidate c, candidate 0 being no threshold (so
+    ``passes[c]`` goes with ``values[c - 1]``); ``floor`` is the first candidate allowed, the
+    guard's (0 without one).
+    """
+
+    values: FloatArray
+    passes: BoolArray
+    floor: int
+
+    @staticmethod
+    def make(
+        values: FloatArray,
+        sense: Sense,
+        base: BoolArray,
+        good: BoolArray,
+        n_candidates: int,
+        guard_quantile: float,
+    ) -> _Candidates:
         finite = values[np.isfinite(values) & base]
         grid = (
             np.quantile(finite, np.linspace(0.0, 1.0, n_candidates)) if finite.size else np.zeros(0)
@@ -376,90 +452,89 @@ def fit_acceptance(
         # Candidates run from loose to tight: a minimum rises, a maximum falls.
         if sense == "max":
             grid = grid[::-1]
-        candidates[m] = grid
-        floor[m] = 0 if guard is None else int(np.flatnonzero(grid == guard)[0]) + 1
-        rows = [np.ones(n, dtype=bool)]
+        floor = 0 if guard is None else int(np.flatnonzero(grid == guard)[0]) + 1
+        rows = [np.ones(values.shape[0], dtype=bool)]
         rows += [Threshold(sense, float(v)).passes(values) for v in grid]
-        passes[m] = np.array(rows)
-    state = dict(floor)
+        return _Candidates(grid, np.array(rows), floor)
 
-    def accepted_with(overrides: Mapping[str, int]) -> BoolArray:
-        out = base.copy()
-        for m in metric_names:
-            out &= passes[m][overrides.get(m, state[m])]
+
+@dataclass
+class _Search:
+    """The threshold search: ``state[m]`` is the candidate chosen for metric m."""
+
+    base: BoolArray
+    labels: BoolArray
+    confidence: float | None
+    grids: Mapping[str, _Candidates]
+    state: dict[str, int]
+
+    def accepted_with(self, overrides: Mapping[str, int]) -> BoolArray:
+        out = self.base.copy()
+        for m, grid in self.grids.items():
+            out &= grid.passes[overrides.get(m, self.state[m])]
         return out
 
-    def type1(accepted: BoolArray) -> float:
+    def type1(self, accepted: BoolArray) -> float:
         count = int(np.sum(accepted))
         if not count:
             return 0.0
-        false = int(np.sum(accepted & ~labels))
-        if confidence is None:
+        false = int(np.sum(accepted & ~self.labels))
+        if self.confidence is None:
             return false / count
         # One-sided Clopper-Pearson upper bound of the false-positive rate.
         return (
-            1.0 if false == count else float(stats.beta.ppf(confidence, false + 1, count - false))
+            1.0
+            if false == count
+            else float(stats.beta.ppf(self.confidence, false + 1, count - false))
         )
 
-    # Phase 1: tighten, each time the move removing the most false positives per true one lost.
-    accepted = accepted_with({})
-    while type1(accepted) > target_type1:
-        best: tuple[float, int, str, int] | None = None
-        fp_now = int(np.sum(accepted & ~labels))
-        tp_now = int(np.sum(accepted & labels))
-        for m in metric_names:
-            for c in range(state[m] + 1, passes[m].shape[0]):
-                trial = accepted & passes[m][c]
-                fp_removed = fp_now - int(np.sum(trial & ~labels))
-                if fp_removed <= 0:
-                    continue
-                tp_removed = tp_now - int(np.sum(trial & labels))
-                key = (fp_removed / (tp_removed + 1.0), fp_removed, m, c)
-                if best is None or key[:2] > best[:2]:
-                    best = key
-        if best is None:
-            break
-        state[best[2]] = best[3]
-        accepted = accepted_with({})
+    def tighten(self, target_type1: float) -> BoolArray:
+        """Phase 1: tighten, each time the move removing the most false positives per true
+        one lost, until type I meets the target or no move removes a false positive."""
+        labels = self.labels
+        accepted = self.accepted_with({})
+        while self.type1(accepted) > target_type1:
+            best: tuple[float, int, str, int] | None = None
+            fp_now = int(np.sum(accepted & ~labels))
+            tp_now = int(np.sum(accepted & labels))
+            for m, grid in self.grids.items():
+                for c in range(self.state[m] + 1, grid.passes.shape[0]):
+                    trial = accepted & grid.passes[c]
+                    fp_removed = fp_now - int(np.sum(trial & ~labels))
+                    if fp_removed <= 0:
+                        continue
+                    tp_removed = tp_now - int(np.sum(trial & labels))
+                    key = (fp_removed / (tp_removed + 1.0), fp_removed, m, c)
+                    if best is None or key[:2] > best[:2]:
+                        best = key
+            if best is None:
+                break
+            self.state[best[2]] = best[3]
+            accepted = self.accepted_with({})
+        return accepted
 
-    # Phase 2: loosen each threshold as far as the target allows, keeping the most true ones.
-    for _ in range(max_rounds):
-        changed = False
-        for m in metric_names:
-            current_tp = int(np.sum(accepted & labels))
-            for c in range(floor[m], passes[m].shape[0]):  # loosest first
-                if c >= state[m]:
-                    break
-                trial = accepted_with({m: c})
-                if type1(trial) <= target_type1 and int(np.sum(trial & labels)) >= current_tp:
-                    state[m] = c
-                    accepted = trial
-                    changed = True
-                    break
-        if not changed:
-            break
-
-    thresholds = {
-        m: Threshold(METRIC_SENSE[m], float(candidates[m][state[m] - 1]))
-        for m in metric_names
-        if state[m] > 0
-    }
-    thresholds.update(fixed)
-    report = _report(accepted, labels, None)
-    provenance = dict(fitted_on or {})
-    provenance.update(
-        n=report.n,
-        n_correct=report.n_correct,
-        n_accepted=report.n_accepted,
-        type1=report.type1,
-        type1_bound=type1(accepted),
-        confidence=confidence,
-        type2=report.type2,
-        feasible=bool(report.n_accepted > 0 and type1(accepted) <= target_type1),
-        metrics=list(metric_names),
-        fixed={m: {t.sense: t.value} for m, t in fixed.items()},
-    )
-    return AcceptanceRule(name, version, float(target_type1), thresholds, provenance)
+    def loosen(self, accepted: BoolArray, target_type1: float, max_rounds: int) -> BoolArray:
+        """Phase 2: loosen each threshold as far as the target allows, keeping the most true
+        ones, for at most ``max_rounds`` sweeps."""
+        for _ in range(max_rounds):
+            changed = False
+            for m, grid in self.grids.items():
+                current_tp = int(np.sum(accepted & self.labels))
+                for c in range(grid.floor, grid.passes.shape[0]):  # loosest first
+                    if c >= self.state[m]:
+                        break
+                    trial = self.accepted_with({m: c})
+                    if (
+                        self.type1(trial) <= target_type1
+                        and int(np.sum(trial & self.labels)) >= current_tp
+                    ):
+                        self.state[m] = c
+                        accepted = trial
+                        changed = True
+                        break
+            if not changed:
+                break
+        return accepted
 
 
 # --- JSON configuration ---------------------------------------------------------------------

@@ -399,32 +399,20 @@ def detect_fiducial(
     """
     img = check_image(image)
     window_px = resolve_window(window_px, template.resolution)
-    if not edge_offset_px > 0.0:
-        raise ValueError(f"edge_offset_px must be positive, got {edge_offset_px!r}")
-    if not 0.0 < subpixel_step_px <= subpixel_half_width_px:
-        raise ValueError(
-            f"subpixel_step_px must be positive and at most subpixel_half_width_px, got "
-            f"{subpixel_step_px!r} and {subpixel_half_width_px!r}"
-        )
-    if clip_quantile is not None and not 0.5 <= clip_quantile <= 1.0:
-        raise ValueError(f"clip_quantile must be in [0.5, 1] or None, got {clip_quantile!r}")
-    if isinstance(n_candidates, bool) or not isinstance(n_candidates, int) or n_candidates < 1:
-        raise ValueError(f"n_candidates must be a positive integer, got {n_candidates!r}")
-    if not 0.0 <= candidate_ratio <= 1.0:
-        raise ValueError(f"candidate_ratio must be in [0, 1], got {candidate_ratio!r}")
+    _check_options(
+        edge_offset_px,
+        subpixel_step_px,
+        subpixel_half_width_px,
+        clip_quantile,
+        n_candidates,
+        candidate_ratio,
+    )
     if not template.ok:
         return _failed(template, template.reason, edge_offset_px)
 
     half = window_px // 2
     n = template.n_samples
-    steps = _steps(subpixel_step_px, round(subpixel_half_width_px / subpixel_step_px))
-    steps_per_px = round(1.0 / subpixel_step_px)
-    if not (abs(steps_per_px * subpixel_step_px - 1.0) < 1e-9 and steps_per_px <= 100):
-        steps_per_px = 0  # not 1/N px: the general fine map
-    n_cells = fine_cells(steps.size, steps_per_px) if steps_per_px else 0
-    points = search_points(
-        template, edge_offset_px=edge_offset_px, steps_per_px=steps_per_px, n_cells=n_cells
-    )
+    steps, points = _search_grid(template, edge_offset_px, subpixel_step_px, subpixel_half_width_px)
     coarse = coarse_map(img, points, half, clip_quantile=clip_quantile)
     y_first, y_last, x_first, x_last = coarse.box
     contrast = coarse.contrast
@@ -433,63 +421,30 @@ def detect_fiducial(
     if x_first > x_last or y_first > y_last:
         return _failed(template, "the search window does not fit in the image", edge_offset_px)
     scale = 1.0 / (n * contrast)
-    raw = coarse.raw  # float32; every comparison below holds for raw * scale alike
-    inside = (y_first, y_last, x_first, x_last) == (0, window_px - 1, 0, window_px - 1)
-    if not inside:
-        raw = np.full_like(raw, -np.inf)
-        rows, cols = np.s_[y_first : y_last + 1], np.s_[x_first : x_last + 1]
-        raw[rows, cols] = coarse.raw[rows, cols]
-    scores = raw.astype(np.float64)
-    scores *= scale
-    if not inside:
-        scores[np.isneginf(raw)] = np.nan
-    j, i = divmod(int(raw.argmax()), window_px)
-    maxima = _local_maxima(raw, inside)
+    raw, scores, inside = _coarse_scores(coarse, window_px, scale)
     if separation_px is None:
         separation_px = max(2.0, 0.5 * min(template.ring_radius_px.tolist()))
-    best_raw = _second_peak(raw, maxima, j, i, separation_px)
-    top = float(raw[j, i])
-    if (
-        n_candidates > 1
-        and 0 < j < window_px - 1
-        and 0 < i < window_px - 1
-        and top > 0.0
-        and (candidate_ratio == 0.0 or best_raw >= candidate_ratio * top)
-    ):
-        chosen = _choose_peak(raw, maxima, coarse, points, template, n_candidates)
-        if chosen != (j, i):
-            j, i = chosen
-            best_raw = _second_peak(raw, maxima, j, i, separation_px)
+    j, i, best_raw = _integer_peak(
+        raw,
+        inside,
+        window_px,
+        coarse,
+        points,
+        template,
+        separation_px,
+        n_candidates,
+        candidate_ratio,
+    )
     shift_x, shift_y = float(i - half), float(j - half)
 
     fine = fine_map(img, points, coarse, half, (shift_x, shift_y), steps)
     fine *= scale
-    size = steps.size
-    fj, fi = divmod(int(fine.argmax()), size)
-    step_values = steps.tolist()
-    if 0 < fi < size - 1 and 0 < fj < size - 1:
-        stencil = fine[fj - 1 : fj + 2, fi - 1 : fi + 2].tolist()
-        ox, oy, peak, hessian = _paraboloid_peak(stencil)
-        curvature = -_largest_eigenvalue(*hessian) / subpixel_step_px**2
-    else:
-        ox, oy, peak, curvature = 0.0, 0.0, float(fine[fj, fi]), math.nan
-    shift = np.array(
-        [
-            shift_x + (step_values[fi] + ox * subpixel_step_px),
-            shift_y + (step_values[fj] + oy * subpixel_step_px),
-        ]
-    )
-    sharpness = curvature / peak if peak > 0.0 else math.nan
+    offset, peak, sharpness = _subpixel_peak(fine, steps, subpixel_step_px)
+    shift = np.array([shift_x + offset[0], shift_y + offset[1]])
 
     second = best_raw * scale if best_raw > -math.inf else math.nan
     ratio = (max(second, 0.0) if math.isfinite(second) else 0.0) / peak if peak > 0.0 else math.nan
-
-    ok, reason = True, ""
-    if not peak > 0.0:
-        ok, reason = False, "no shift in the window matches the template (best score not positive)"
-    elif abs(shift_x) == half or abs(shift_y) == half:
-        ok, reason = False, "the best match lies on the edge of the search window"
-
+    ok, reason = _verdict(peak, shift_x, shift_y, half)
     centre = np.asarray(template.centre_uv, dtype=np.float64)
     fine_offsets = steps + np.array([[shift_x], [shift_y]])
     return Detection(
@@ -515,6 +470,123 @@ def detect_fiducial(
         edge_offset_px=edge_offset_px,
         n_samples=n,
     )
+
+
+def _search_grid(
+    template: Template,
+    edge_offset_px: float,
+    subpixel_step_px: float,
+    subpixel_half_width_px: float,
+) -> tuple[FloatArray, SearchPoints]:
+    """The fine grid's steps about a shift and the template's score points for both maps."""
+    steps = _steps(subpixel_step_px, round(subpixel_half_width_px / subpixel_step_px))
+    steps_per_px = round(1.0 / subpixel_step_px)
+    if not (abs(steps_per_px * subpixel_step_px - 1.0) < 1e-9 and steps_per_px <= 100):
+        steps_per_px = 0  # not 1/N px: the general fine map
+    n_cells = fine_cells(steps.size, steps_per_px) if steps_per_px else 0
+    points = search_points(
+        template, edge_offset_px=edge_offset_px, steps_per_px=steps_per_px, n_cells=n_cells
+    )
+    return steps, points
+
+
+def _verdict(peak: float, shift_x: float, shift_y: float, half: int) -> tuple[bool, str]:
+    if not peak > 0.0:
+        return False, "no shift in the window matches the template (best score not positive)"
+    if abs(shift_x) == half or abs(shift_y) == half:
+        return False, "the best match lies on the edge of the search window"
+    return True, ""
+
+
+def _check_options(
+    edge_offset_px: float,
+    subpixel_step_px: float,
+    subpixel_half_width_px: float,
+    clip_quantile: float | None,
+    n_candidates: int,
+    candidate_ratio: float,
+) -> None:
+    if not edge_offset_px > 0.0:
+        raise ValueError(f"edge_offset_px must be positive, got {edge_offset_px!r}")
+    if not 0.0 < subpixel_step_px <= subpixel_half_width_px:
+        raise ValueError(
+            f"subpixel_step_px must be positive and at most subpixel_half_width_px, got "
+            f"{subpixel_step_px!r} and {subpixel_half_width_px!r}"
+        )
+    if clip_quantile is not None and not 0.5 <= clip_quantile <= 1.0:
+        raise ValueError(f"clip_quantile must be in [0.5, 1] or None, got {clip_quantile!r}")
+    if isinstance(n_candidates, bool) or not isinstance(n_candidates, int) or n_candidates < 1:
+        raise ValueError(f"n_candidates must be a positive integer, got {n_candidates!r}")
+    if not 0.0 <= candidate_ratio <= 1.0:
+        raise ValueError(f"candidate_ratio must be in [0, 1], got {candidate_ratio!r}")
+
+
+def _coarse_scores(
+    coarse: CoarseMap, window_px: int, scale: float
+) -> tuple[npt.NDArray[np.float32], FloatArray, bool]:
+    """The integer map as compared (raw, -inf off the image) and as reported (scaled, NaN off
+    the image), and whether the whole window lies in the image."""
+    y_first, y_last, x_first, x_last = coarse.box
+    raw = coarse.raw  # float32; every comparison below holds for raw * scale alike
+    inside = (y_first, y_last, x_first, x_last) == (0, window_px - 1, 0, window_px - 1)
+    if not inside:
+        raw = np.full_like(raw, -np.inf)
+        rows, cols = np.s_[y_first : y_last + 1], np.s_[x_first : x_last + 1]
+        raw[rows, cols] = coarse.raw[rows, cols]
+    scores = raw.astype(np.float64)
+    scores *= scale
+    if not inside:
+        scores[np.isneginf(raw)] = np.nan
+    return raw, scores, inside
+
+
+def _integer_peak(
+    raw: npt.NDArray[np.float32],
+    inside: bool,
+    window_px: int,
+    coarse: CoarseMap,
+    points: SearchPoints,
+    template: Template,
+    separation_px: float,
+    n_candidates: int,
+    candidate_ratio: float,
+) -> tuple[int, int, float]:
+    """The chosen integer peak (row j, column i) and the raw score of the second peak."""
+    j, i = divmod(int(raw.argmax()), window_px)
+    maxima = _local_maxima(raw, inside)
+    best_raw = _second_peak(raw, maxima, j, i, separation_px)
+    top = float(raw[j, i])
+    if (
+        n_candidates > 1
+        and 0 < j < window_px - 1
+        and 0 < i < window_px - 1
+        and top > 0.0
+        and (candidate_ratio == 0.0 or best_raw >= candidate_ratio * top)
+    ):
+        chosen = _choose_peak(raw, maxima, coarse, points, template, n_candidates)
+        if chosen != (j, i):
+            j, i = chosen
+            best_raw = _second_peak(raw, maxima, j, i, separation_px)
+    return j, i, best_raw
+
+
+def _subpixel_peak(
+    fine: FloatArray, steps: FloatArray, subpixel_step_px: float
+) -> tuple[tuple[float, float], float, float]:
+    """The fine map's peak: its offset (x, y) from the integer shift, its score and its
+    sharpness (curvature over score), from a paraboloid through the 3 x 3 stencil."""
+    size = steps.size
+    fj, fi = divmod(int(fine.argmax()), size)
+    step_values = steps.tolist()
+    if 0 < fi < size - 1 and 0 < fj < size - 1:
+        stencil = fine[fj - 1 : fj + 2, fi - 1 : fi + 2].tolist()
+        ox, oy, peak, hessian = _paraboloid_peak(stencil)
+        curvature = -_largest_eigenvalue(*hessian) / subpixel_step_px**2
+    else:
+        ox, oy, peak, curvature = 0.0, 0.0, float(fine[fj, fi]), math.nan
+    offset = (step_values[fi] + ox * subpixel_step_px, step_values[fj] + oy * subpixel_step_px)
+    sharpness = curvature / peak if peak > 0.0 else math.nan
+    return offset, peak, sharpness
 
 
 def detect_fiducials(
