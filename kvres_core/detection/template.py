@@ -294,23 +294,8 @@ def build_template(
     projected circumference measured on a first pass of ``min_samples`` points.
     """
     T = as_float_array(T_rover_from_tool, (4, 4), name="T_rover_from_tool")
-    if resolution not in ("full", "half"):
-        raise ValueError(f"resolution must be 'full' or 'half', got {resolution!r}")
-    if not samples_per_px > 0.0:
-        raise ValueError(f"samples_per_px must be positive, got {samples_per_px!r}")
-    if not 3 <= min_samples <= max_samples:
-        raise ValueError(
-            f"min_samples and max_samples must satisfy 3 <= min <= max, got "
-            f"{min_samples!r} and {max_samples!r}"
-        )
-    if image_size is None:
-        image_size = (camera.xdim, camera.ydim)
-    width, height = (int(s) for s in image_size)
-    if width <= 0 or height <= 0:
-        raise ConfigurationError(
-            f"image_size is {(width, height)!r}: the camera model has no image dimensions, "
-            "pass image_size=(samples, lines)"
-        )
+    _check_options(resolution, samples_per_px, min_samples, max_samples)
+    width, height = _image_size(camera, image_size)
 
     centre = apply_transform(T, fiducial.xyz_m)
     normal = T[:3, :3] @ fiducial.unit_normal
@@ -319,36 +304,14 @@ def build_template(
     def fail(reason: str) -> Template:
         return _empty(fiducial, resolution, reason, centre_uv, centre, normal, view_angle)
 
-    _, centre_range = camera.project(centre)
-    if not (np.isfinite(view_angle) and float(centre_range) > 0.0):
-        return fail("the plate is behind the camera")
-    if view_angle >= math.pi / 2:
-        return fail(
-            f"the plate is seen from behind (view angle {math.degrees(view_angle):.1f} deg)"
-        )
-    if view_angle > math.radians(max_view_angle_deg):
-        return fail(
-            f"the plate is seen too obliquely (view angle {math.degrees(view_angle):.1f} deg "
-            f"> {max_view_angle_deg} deg)"
-        )
-
-    # Every ring at once: a first pass of min_samples points each measures the projected
-    # circumferences, the second projects the counts they give.
+    reason = _view_failure(camera, centre, view_angle, max_view_angle_deg)
+    if reason:
+        return fail(reason)
+    sampled = _ring_samples(camera, fiducial, T, samples_per_px, min_samples, max_samples)
+    if sampled is None:
+        return fail("the plate is partly behind the camera")
+    uv, counts = sampled
     rings = len(fiducial.rings)
-    coarse_uv = _projected(camera, _rings_in_rover(fiducial, T, [min_samples] * rings))
-    if coarse_uv is None:
-        return fail("the plate is partly behind the camera")
-    loops = coarse_uv.reshape(rings, min_samples, 2)
-    steps = np.diff(loops, axis=1, append=loops[:, :1])
-    circumference = np.sum(np.linalg.norm(steps, axis=-1), axis=1)
-    counts = [
-        int(np.clip(math.ceil(samples_per_px * float(c)), min_samples, max_samples))
-        for c in circumference
-    ]
-    projected = _projected(camera, _rings_in_rover(fiducial, T, counts))
-    if projected is None:
-        return fail("the plate is partly behind the camera")
-    uv = projected
     ring_index = np.repeat(np.arange(rings, dtype=np.int64), counts)
     starts = np.cumsum([0, *counts[:-1]])
     radii = np.add.reduceat(np.linalg.norm(uv - centre_uv, axis=-1), starts) / np.asarray(counts)
@@ -365,14 +328,6 @@ def build_template(
     if np.any(lengths <= 1e-9):
         return fail("a ring projects onto the centre")
     polarity = np.array([ring.polarity for ring in fiducial.rings], dtype=np.float64)[ring_index]
-
-    # Aspect ratio from the second moments of the outer ring: for an ellipse sampled evenly
-    # in its parameter, the covariance is A A^T / 2, whose eigenvalues are the squared semi-axes
-    # over 2 (perspective makes this an approximation, good to the plate's angular size).
-    outer_uv = uv[ring_index == outer]
-    eig = np.linalg.eigvalsh(np.cov(outer_uv.T, bias=True))
-    aspect = float(math.sqrt(max(eig[0], 0.0) / eig[1])) if eig[1] > 0 else math.nan
-
     return Template(
         fiducial_name=fiducial.name,
         resolution=resolution,
@@ -384,11 +339,95 @@ def build_template(
         polarity=polarity,
         ring_index=ring_index,
         ring_radius_px=radii,
-        aspect_ratio=aspect,
+        aspect_ratio=_aspect_ratio(uv[ring_index == outer]),
         centre_in_rover=centre,
         normal_in_rover=normal,
         view_angle_rad=view_angle,
     )
+
+
+def _check_options(
+    resolution: str, samples_per_px: float, min_samples: int, max_samples: int
+) -> None:
+    if resolution not in ("full", "half"):
+        raise ValueError(f"resolution must be 'full' or 'half', got {resolution!r}")
+    if not samples_per_px > 0.0:
+        raise ValueError(f"samples_per_px must be positive, got {samples_per_px!r}")
+    if not 3 <= min_samples <= max_samples:
+        raise ValueError(
+            f"min_samples and max_samples must satisfy 3 <= min <= max, got "
+            f"{min_samples!r} and {max_samples!r}"
+        )
+
+
+def _image_size(camera: CameraLike, image_size: Sequence[int] | None) -> tuple[int, int]:
+    if image_size is None:
+        image_size = (camera.xdim, camera.ydim)
+    width, height = (int(s) for s in image_size)
+    if width <= 0 or height <= 0:
+        raise ConfigurationError(
+            f"image_size is {(width, height)!r}: the camera model has no image dimensions, "
+            "pass image_size=(samples, lines)"
+        )
+    return width, height
+
+
+def _view_failure(
+    camera: CameraLike, centre: FloatArray, view_angle: float, max_view_angle_deg: float
+) -> str:
+    """Why the plate cannot be seen from where it is ("" when it can)."""
+    _, centre_range = camera.project(centre)
+    if not (np.isfinite(view_angle) and float(centre_range) > 0.0):
+        return "the plate is behind the camera"
+    if view_angle >= math.pi / 2:
+        return f"the plate is seen from behind (view angle {math.degrees(view_angle):.1f} deg)"
+    if view_angle > math.radians(max_view_angle_deg):
+        return (
+            f"the plate is seen too obliquely (view angle {math.degrees(view_angle):.1f} deg "
+            f"> {max_view_angle_deg} deg)"
+        )
+    return ""
+
+
+def _ring_samples(
+    camera: CameraLike,
+    fiducial: Fiducial,
+    T: FloatArray,
+    samples_per_px: float,
+    min_samples: int,
+    max_samples: int,
+) -> tuple[FloatArray, list[int]] | None:
+    """Every ring's projected points and their counts; None when some lie behind the camera.
+
+    A first pass of ``min_samples`` points each measures the projected circumferences, the
+    second projects the counts they give.
+    """
+    rings = len(fiducial.rings)
+    coarse_uv = _projected(camera, _rings_in_rover(fiducial, T, [min_samples] * rings))
+    if coarse_uv is None:
+        return None
+    loops = coarse_uv.reshape(rings, min_samples, 2)
+    steps = np.diff(loops, axis=1, append=loops[:, :1])
+    circumference = np.sum(np.linalg.norm(steps, axis=-1), axis=1)
+    counts = [
+        int(np.clip(math.ceil(samples_per_px * float(c)), min_samples, max_samples))
+        for c in circumference
+    ]
+    projected = _projected(camera, _rings_in_rover(fiducial, T, counts))
+    if projected is None:
+        return None
+    return projected, counts
+
+
+def _aspect_ratio(outer_uv: FloatArray) -> float:
+    """Minor over major axis of the outer ring, from its second moments.
+
+    For an ellipse sampled evenly in its parameter the covariance is A A^T / 2, whose
+    eigenvalues are the squared semi-axes over 2 (perspective makes this an approximation,
+    good to the plate's angular size).
+    """
+    eig = np.linalg.eigvalsh(np.cov(outer_uv.T, bias=True))
+    return float(math.sqrt(max(eig[0], 0.0) / eig[1])) if eig[1] > 0 else math.nan
 
 
 def build_templates(

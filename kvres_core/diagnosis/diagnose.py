@@ -490,57 +490,28 @@ def diagnose(
     number of poses. The standard error adds in quadrature the largest such shift an error of
     rms ``systematic_px`` per number can make, sigma_sys,j = systematic_px · sqrt(n · [(XᵀX)⁻¹]_jj)
     (n numbers fitted; the worst alignment of the error with the cause's columns, by
-    Cauchy-Schwarz). The rendered detector's systematic error is about 0.01 px (a mean error
-    of 0.005-0.02 px by view angle, against 0.04 px rms of noise).
+    Cauchy-Schwarz). The default ``systematic_px`` is the rendered detector's systematic
+    error as measured (README).
 
     Returns
     -------
     Diagnosis
     """
     meas = measurements
-    unknown_forms = sorted(set(forms) - set(FORMS))
-    if unknown_forms or not forms:
-        raise ValueError(f"forms must be a non-empty subset of {FORMS}, got {tuple(forms)!r}")
-    if not 0.0 < alpha < 1.0:
-        raise ValueError(f"alpha must lie in (0, 1), got {alpha!r}")
-    if meas.kind == "image" and model_set is None:
-        raise ValueError("model_set is required for image measurements")
-    cams: dict[str, CameraModel | None] = {}
-    if model_set is not None and meas.kind == "image":
-        cams = {
-            "left": model_set.left,
-            "right": model_set.right,
-            "half_left": model_set.half_left,
-            "half_right": model_set.half_right,
-        }
-    world0 = world_from_models(arm, fiducials, **cams)
+    _check_arguments(meas, model_set, forms, alpha)
+    world0 = world_from_models(arm, fiducials, **_cameras(meas, model_set))
     name = model_set.name if model_set is not None else ""
-    if train is None:
-        train_mask = split_train_test(meas.n, test_fraction=test_fraction, seed=seed, sol=meas.sol)
-    else:
-        train_mask = np.asarray(train, dtype=bool)
-        if train_mask.shape != (meas.n,):
-            raise ValueError(f"train must have shape ({meas.n},), got {train_mask.shape}")
+    train_mask = _train_mask(meas, train, test_fraction, seed)
     residual = meas.observed() - predict(world0, meas)
-    d = meas.dims
-    unit = "px" if d == 4 else "mm"
-    factor = 1.0 if d == 4 else 1000.0
-    nominal_3d = residual_3d(world0, meas.subset(~train_mask))
-    held_nominal = held_out_summary(nominal_3d, spec_mm=spec_mm)
-    baseline: dict[str, float | None] = {
-        f"train_rms_{unit}": factor * _rms_length(residual[train_mask], d),
-        f"test_rms_{unit}": factor * _rms_length(residual[~train_mask], d),
-        "test_mean_mm": held_nominal["mean_mm"],
-    }
-    if d != 4:
-        baseline = {"train_rms_px": None, "test_rms_px": None, **baseline}
-    empty = {"nominal": held_nominal, "extended": held_nominal}
+    held_nominal = held_out_summary(residual_3d(world0, meas.subset(~train_mask)), spec_mm=spec_mm)
+    baseline = _baseline(residual, train_mask, meas.dims, held_nominal)
     n_train, n_test = int(np.sum(train_mask)), int(np.sum(~train_mask))
     if n_train < min_train_poses or n_test < 2:
         reason = (
             f"too few poses to diagnose: {n_train} training and {n_test} held out, "
             f"need {min_train_poses} and 2"
         )
+        empty = {"nominal": held_nominal, "extended": held_nominal}
         return Diagnosis(
             False, reason, name, meas.kind, baseline, (), empty, world0, math.nan, train_mask
         )
@@ -552,45 +523,34 @@ def diagnose(
     elif min_poses < 1:
         raise ValueError(f"min_poses must be >= 1, got {min_poses!r}")
     candidates = tuple(causes) if causes is not None else candidate_causes(world0, kind=meas.kind)
-    jac = {c: j * c.kind.step for c, j in cause_jacobians(world0, meas, candidates).items()}
-    sizes = {c: float(np.sqrt(np.nanmean(j**2))) for c, j in jac.items()}
-    largest = max(sizes.values(), default=0.0)
-    usable = [c for c in candidates if sizes[c] > 1e-6 * largest]
-    span = float(np.ptp(meas.sol)) if meas.n else 0.0
-    prob = Problem(
+    use_drivers = bool(drivers) or n_train >= min_driven_poses
+    prob, usable = _problem(
+        world0,
+        meas,
         residual,
-        meas.sol,
         train_mask,
-        jac,
-        max(span, 1.0),
+        candidates,
+        forms,
         min_poses,
-        tuple(forms) if span > 0 else ("constant",),
-        float(np.sum(np.isfinite(residual[train_mask]))) * systematic_px**2 if d == 4 else 0.0,
-        _drivers(meas, train_mask, drivers) if drivers or n_train >= min_driven_poses else {},
+        systematic_px,
+        drivers,
+        use_drivers,
     )
-    terms, confounded, p_values = select(
+    judged = _select_and_judge(
         prob,
         usable,
-        alpha=alpha,
-        max_findings=max_findings,
-        confound_bic=confound_bic,
-        confound_fraction=confound_fraction,
-    )
-    terms = revisit_forms(prob, terms, level=alpha)
-    judged = _fit_and_judge(
-        prob,
-        terms,
-        confounded,
-        p_values,
         world0,
         meas,
         held_nominal,
+        alpha=alpha,
+        max_findings=max_findings,
+        confound=(confound_bic, confound_fraction),
         refine_iterations=refine_iterations,
         systematic_px=systematic_px,
         spec_mm=spec_mm,
     )
     unexplained = None
-    if d == 4:
+    if meas.dims == 4:
         unexplained = lack_of_fit(
             world0,
             meas,
@@ -614,3 +574,130 @@ def diagnose(
         unexplained,
         judged.not_confirmed,
     )
+
+
+def _select_and_judge(
+    prob: Problem,
+    usable: Sequence[Cause],
+    world0: World,
+    meas: Measurements,
+    held_nominal: Mapping[str, float],
+    *,
+    alpha: float,
+    max_findings: int,
+    confound: tuple[float, float],
+    refine_iterations: int,
+    systematic_px: float,
+    spec_mm: float,
+) -> _Judged:
+    """Select the causes (forms revisited), fit them jointly and judge them on held-out poses."""
+    terms, confounded, p_values = select(
+        prob,
+        usable,
+        alpha=alpha,
+        max_findings=max_findings,
+        confound_bic=confound[0],
+        confound_fraction=confound[1],
+    )
+    terms = revisit_forms(prob, terms, level=alpha)
+    return _fit_and_judge(
+        prob,
+        terms,
+        confounded,
+        p_values,
+        world0,
+        meas,
+        held_nominal,
+        refine_iterations=refine_iterations,
+        systematic_px=systematic_px,
+        spec_mm=spec_mm,
+    )
+
+
+def _check_arguments(
+    meas: Measurements, model_set: ModelSet | None, forms: Sequence[str], alpha: float
+) -> None:
+    unknown_forms = sorted(set(forms) - set(FORMS))
+    if unknown_forms or not forms:
+        raise ValueError(f"forms must be a non-empty subset of {FORMS}, got {tuple(forms)!r}")
+    if not 0.0 < alpha < 1.0:
+        raise ValueError(f"alpha must lie in (0, 1), got {alpha!r}")
+    if meas.kind == "image" and model_set is None:
+        raise ValueError("model_set is required for image measurements")
+
+
+def _cameras(meas: Measurements, model_set: ModelSet | None) -> dict[str, CameraModel | None]:
+    """The camera models the world needs: none for 3D measurements."""
+    if model_set is None or meas.kind != "image":
+        return {}
+    return {
+        "left": model_set.left,
+        "right": model_set.right,
+        "half_left": model_set.half_left,
+        "half_right": model_set.half_right,
+    }
+
+
+def _train_mask(
+    meas: Measurements,
+    train: npt.ArrayLike | None,
+    test_fraction: float,
+    seed: int | np.random.Generator,
+) -> BoolArray:
+    if train is None:
+        return split_train_test(meas.n, test_fraction=test_fraction, seed=seed, sol=meas.sol)
+    train_mask = np.asarray(train, dtype=bool)
+    if train_mask.shape != (meas.n,):
+        raise ValueError(f"train must have shape ({meas.n},), got {train_mask.shape}")
+    return train_mask
+
+
+def _baseline(
+    residual: FloatArray, train_mask: BoolArray, d: int, held_nominal: Mapping[str, float]
+) -> dict[str, float | None]:
+    """The nominal model's training and held-out rms (px for images, mm for 3D points)."""
+    unit = "px" if d == 4 else "mm"
+    factor = 1.0 if d == 4 else 1000.0
+    baseline: dict[str, float | None] = {
+        f"train_rms_{unit}": factor * _rms_length(residual[train_mask], d),
+        f"test_rms_{unit}": factor * _rms_length(residual[~train_mask], d),
+        "test_mean_mm": held_nominal["mean_mm"],
+    }
+    if d != 4:
+        baseline = {"train_rms_px": None, "test_rms_px": None, **baseline}
+    return baseline
+
+
+def _problem(
+    world0: World,
+    meas: Measurements,
+    residual: FloatArray,
+    train_mask: BoolArray,
+    candidates: Sequence[Cause],
+    forms: Sequence[str],
+    min_poses: int,
+    systematic_px: float,
+    drivers: Sequence[str] | None,
+    use_drivers: bool,
+) -> tuple[Problem, list[Cause]]:
+    """The selection problem, and the candidates whose effect on the measurements is not
+    negligible (scaled Jacobian rms above 1e-6 of the largest)."""
+    jac = {c: j * c.kind.step for c, j in cause_jacobians(world0, meas, candidates).items()}
+    sizes = {c: float(np.sqrt(np.nanmean(j**2))) for c, j in jac.items()}
+    largest = max(sizes.values(), default=0.0)
+    usable = [c for c in candidates if sizes[c] > 1e-6 * largest]
+    span = float(np.ptp(meas.sol)) if meas.n else 0.0
+    prob = Problem(
+        residual,
+        meas.sol,
+        train_mask,
+        jac,
+        max(span, 1.0),
+        min_poses,
+        tuple(forms) if span > 0 else ("constant",),
+        float(np.sum(np.isfinite(residual[train_mask]))) * systematic_px**2
+        if meas.dims == 4
+        else 0.0,
+        _drivers(meas, train_mask, drivers) if use_drivers else {},
+    )
+    return prob, usable
