@@ -220,14 +220,7 @@ def fit_camera(
     n_all = points.shape[0]
     q = as_float_array(uv, (n_all, 2), name="uv", finite=False)
     w = np.ones(n_all) if weights is None else as_float_array(weights, (n_all,), name="weights")
-    if np.any(w < 0.0):
-        raise ValueError("weights must be >= 0, got a negative weight")
-    if loss not in LOSSES:
-        raise ValueError(f"loss must be one of {', '.join(LOSSES)}, got {loss!r}")
-    if not (np.isfinite(loss_scale_px) and loss_scale_px > 0.0):
-        raise ValueError(f"loss_scale_px must be a positive number, got {loss_scale_px!r}")
-    if jacobian not in ("analytic", "numeric"):
-        raise ValueError(f"jacobian must be 'analytic' or 'numeric', got {jacobian!r}")
+    _check_arguments(w, loss, loss_scale_px, jacobian)
     scale, offset = resolution_maps(resolution, n_all)
     par = CameraParametrisation.from_model(model, subset, fixed=fixed)
     x0 = par.vector()
@@ -256,19 +249,7 @@ def fit_camera(
         bad = int(np.count_nonzero(~np.isfinite(start_residual.reshape(-1, 2)).any(axis=1)))
         return failed(f"{camera} camera: {bad} kinematic points do not project with the start")
     try:
-        fit: OptimizeResult = least_squares(
-            problem.residuals,
-            x0,
-            jac=problem.jacobian if jacobian == "analytic" else "2-point",
-            method="trf",
-            loss=loss,
-            f_scale=loss_scale_px,
-            x_scale="jac",
-            max_nfev=max_nfev,
-            xtol=1e-12,
-            ftol=1e-12,
-            gtol=1e-12,
-        )
+        fit = _solve(problem, x0, jacobian, loss, loss_scale_px, max_nfev)
     except (ValueError, np.linalg.LinAlgError) as exc:
         return failed(f"{camera} camera: the solver failed: {exc}")
     if fit.status == -1:
@@ -299,4 +280,39 @@ def fit_camera(
         condition=condition,
         nfev=int(fit.nfev),
         warnings=tuple(notes),
+    )
+
+
+def _check_arguments(w: FloatArray, loss: str, loss_scale_px: float, jacobian: str) -> None:
+    if np.any(w < 0.0):
+        raise ValueError("weights must be >= 0, got a negative weight")
+    if loss not in LOSSES:
+        raise ValueError(f"loss must be one of {', '.join(LOSSES)}, got {loss!r}")
+    if not (np.isfinite(loss_scale_px) and loss_scale_px > 0.0):
+        raise ValueError(f"loss_scale_px must be a positive number, got {loss_scale_px!r}")
+    if jacobian not in ("analytic", "numeric"):
+        raise ValueError(f"jacobian must be 'analytic' or 'numeric', got {jacobian!r}")
+
+
+def _solve(
+    problem: Problem,
+    x0: FloatArray,
+    jacobian: Jacobian,
+    loss: Loss,
+    loss_scale_px: float,
+    max_nfev: int,
+) -> OptimizeResult:
+    """Trust-region least squares from ``x0``, scaled by the Jacobian's columns."""
+    return least_squares(
+        problem.residuals,
+        x0,
+        jac=problem.jacobian if jacobian == "analytic" else "2-point",
+        method="trf",
+        loss=loss,
+        f_scale=loss_scale_px,
+        x_scale="jac",
+        max_nfev=max_nfev,
+        xtol=1e-12,
+        ftol=1e-12,
+        gtol=1e-12,
     )

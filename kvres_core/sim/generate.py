@@ -13,7 +13,7 @@ the same bytes.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from kvres_core._types import FloatArray
 from kvres_core.arm.kinematics import arm_to_dict
 from kvres_core.camera import CameraModel, half_resolution
 from kvres_core.detection.fiducials import fiducial_to_json
@@ -196,22 +197,12 @@ def simulate(
     """
     start = time.perf_counter()
     sensor = sensor if sensor is not None else Sensor()
-    if scenario not in ("mission", "lab"):
-        raise ConfigurationError(f"scenario is {scenario!r}, expected mission or lab")
-    if bit_depth not in (8, 16):
-        raise ConfigurationError(f"bit_depth is {bit_depth!r}, expected 8 or 16")
-    if n_poses is not None and n_poses < 1:
-        raise ConfigurationError(f"n_poses is {n_poses!r}, expected a positive number")
+    _check_arguments(scenario, bit_depth, n_poses)
     parsed = tuple(parse_effect(e) if isinstance(e, str) else e for e in effects)
     rates = nuisances if nuisances is not None else NuisanceRates()
     streams = np.random.SeedSequence(seed).spawn(4)
     pose_rng, plan_rng, look_rng = (np.random.default_rng(s) for s in streams[:3])
-    if scenario == "mission":
-        the_rig = mer_rig(rig or "merb")
-        if with_landing_shift:
-            parsed = (landing_shift(the_rig.name), *parsed)
-    else:
-        the_rig = lab_rig()
+    the_rig, parsed = _rig_and_effects(scenario, rig, with_landing_shift, parsed)
     true_world(the_rig, parsed, 0)  # validates joints and fiducial names before any work
 
     plans, joint_angles, kinds = _plan(
@@ -232,77 +223,20 @@ def simulate(
             look, exposures, names = PlateLook(), (Exposure(noise=False),) * 2, ()
         names = (*names, kinds[k]) if kinds[k] != "placement" else names
         light = Lighting(sun=sun_direction(plan["lmst_h"]))
-        site: Site = plan["site"]
         scene = build_scene(
             the_rig, world, joint_angles[k], attitude_rad=plan["attitude"], look=look
         )
         t0 = time.perf_counter()
         rng = np.random.default_rng(noise_seeds[k])
-        files = {}
-        cams: dict[str, Any] = {}
-        for side, model, exposure in (
-            ("left", world.left, exposures[0]),
-            ("right", world.right, exposures[1]),
-        ):
-            image = _render_image(
-                renderer,
-                model,
-                site,
-                scene,
-                light,
-                exposure,
-                sensor,
-                rng,
-                plan["resolution"],
-                bit_depth,
-            )
-            path = out / "images" / f"{plan['pose_id']}_{side[0].upper()}.png"
-            write_frame(path, image)
-            files[side] = path
-            model_at_res = half_resolution(model) if plan["resolution"] == "half" else model
-            entries = []
-            for plate in scene[1]:
-                ft = fiducial_truth(model, plate, scene[0], occluders=renderer.rover_parts)
-                uv = None
-                if ft.uv is not None:
-                    uv_arr, _ = model_at_res.project(plate.centre)
-                    uv = [float(uv_arr[0]), float(uv_arr[1])]
-                entries.append(
-                    {
-                        "fiducial": ft.name,
-                        "sample_line": uv,
-                        "xyz_m": list(ft.xyz_m),
-                        "normal": list(ft.normal),
-                        "visible": ft.visible,
-                        "in_image": ft.in_image,
-                        "facing": bool(ft.facing),
-                        "occluded": ft.occluded,
-                        "view_angle_deg": ft.view_angle_deg,
-                    }
-                )
-            cams[side] = {"exposure": exposure.scale, "haze": exposure.haze, "fiducials": entries}
+        files, cams = _render_cameras(
+            renderer, world, scene, light, exposures, plan, sensor, rng, bit_depth, out
+        )
         render_seconds += time.perf_counter() - t0
         key = repr(sorted(_world_to_dict(world).items()))
         if key not in world_index:
             world_index[key] = len(worlds)
             worlds.append(_world_to_dict(world))
-        roll, pitch = plan["attitude"]
-        poses.append(
-            Pose(
-                pose_id=plan["pose_id"],
-                sol=plan["sol"],
-                resolution=plan["resolution"],
-                joint_angles=joint_angles[k],
-                left_image=files["left"],
-                right_image=files["right"],
-                lmst_h=round(plan["lmst_h"], 4),
-                data_set=plan["data_set"],
-                temperature_c=plan["temperature_c"],
-                roll_rad=roll,
-                pitch_rad=pitch,
-                instrument="MB" if scenario == "mission" else None,
-            )
-        )
+        poses.append(_dataset_pose(plan, joint_angles[k], files, scenario))
         truth_poses.append(
             {
                 "pose_id": plan["pose_id"],
@@ -317,7 +251,6 @@ def simulate(
         if progress is not None:
             progress(k + 1, len(plans))
 
-    model_sets = [ModelSet("atlo", the_rig.left, the_rig.right)]
     truth = {
         "format": "kvres-truth",
         "version": 1,
@@ -329,11 +262,133 @@ def simulate(
         "worlds": worlds,
         "poses": truth_poses,
     }
+    _write(out, the_rig, scenario, seed, poses, truth)
+    return SimulationResult(out, len(plans), parsed, render_seconds, time.perf_counter() - start)
+
+
+def _rig_and_effects(
+    scenario: str, rig: str | None, with_landing_shift: bool, effects: tuple[Effect, ...]
+) -> tuple[Rig, tuple[Effect, ...]]:
+    """The rig of the scenario, and the effects with the landing shift first on a mission."""
+    if scenario == "mission":
+        the_rig = mer_rig(rig or "merb")
+        if with_landing_shift:
+            effects = (landing_shift(the_rig.name), *effects)
+        return the_rig, effects
+    return lab_rig(), effects
+
+
+def _check_arguments(scenario: str, bit_depth: int, n_poses: int | None) -> None:
+    if scenario not in ("mission", "lab"):
+        raise ConfigurationError(f"scenario is {scenario!r}, expected mission or lab")
+    if bit_depth not in (8, 16):
+        raise ConfigurationError(f"bit_depth is {bit_depth!r}, expected 8 or 16")
+    if n_poses is not None and n_poses < 1:
+        raise ConfigurationError(f"n_poses is {n_poses!r}, expected a positive number")
+
+
+def _render_cameras(
+    renderer: Renderer,
+    world: TrueWorld,
+    scene: Any,
+    light: Lighting,
+    exposures: Sequence[Exposure],
+    plan: Mapping[str, Any],
+    sensor: Sensor,
+    rng: np.random.Generator,
+    bit_depth: int,
+    out: Path,
+) -> tuple[dict[str, Path], dict[str, Any]]:
+    """Render and write both images of one pose; their files and the cameras' truth."""
+    site: Site = plan["site"]
+    files = {}
+    cams: dict[str, Any] = {}
+    for side, model, exposure in (
+        ("left", world.left, exposures[0]),
+        ("right", world.right, exposures[1]),
+    ):
+        image = _render_image(
+            renderer,
+            model,
+            site,
+            scene,
+            light,
+            exposure,
+            sensor,
+            rng,
+            plan["resolution"],
+            bit_depth,
+        )
+        path = out / "images" / f"{plan['pose_id']}_{side[0].upper()}.png"
+        write_frame(path, image)
+        files[side] = path
+        entries = _fiducials_truth(renderer, model, scene, plan["resolution"])
+        cams[side] = {"exposure": exposure.scale, "haze": exposure.haze, "fiducials": entries}
+    return files, cams
+
+
+def _fiducials_truth(
+    renderer: Renderer, model: CameraModel, scene: Any, resolution: str
+) -> list[dict[str, Any]]:
+    """What each plate of the scene truly is in one camera: its pixel, pose and visibility."""
+    model_at_res = half_resolution(model) if resolution == "half" else model
+    entries = []
+    for plate in scene[1]:
+        ft = fiducial_truth(model, plate, scene[0], occluders=renderer.rover_parts)
+        uv = None
+        if ft.uv is not None:
+            uv_arr, _ = model_at_res.project(plate.centre)
+            uv = [float(uv_arr[0]), float(uv_arr[1])]
+        entries.append(
+            {
+                "fiducial": ft.name,
+                "sample_line": uv,
+                "xyz_m": list(ft.xyz_m),
+                "normal": list(ft.normal),
+                "visible": ft.visible,
+                "in_image": ft.in_image,
+                "facing": bool(ft.facing),
+                "occluded": ft.occluded,
+                "view_angle_deg": ft.view_angle_deg,
+            }
+        )
+    return entries
+
+
+def _dataset_pose(
+    plan: Mapping[str, Any], joint_angles: FloatArray, files: Mapping[str, Path], scenario: str
+) -> Pose:
+    roll, pitch = plan["attitude"]
+    return Pose(
+        pose_id=plan["pose_id"],
+        sol=plan["sol"],
+        resolution=plan["resolution"],
+        joint_angles=joint_angles,
+        left_image=files["left"],
+        right_image=files["right"],
+        lmst_h=round(plan["lmst_h"], 4),
+        data_set=plan["data_set"],
+        temperature_c=plan["temperature_c"],
+        roll_rad=roll,
+        pitch_rad=pitch,
+        instrument="MB" if scenario == "mission" else None,
+    )
+
+
+def _write(
+    out: Path,
+    the_rig: Rig,
+    scenario: str,
+    seed: int,
+    poses: Sequence[Pose],
+    truth: Mapping[str, Any],
+) -> None:
+    """Write the dataset folder with its truth."""
     meta = DatasetMeta(
         name=f"{the_rig.name}-{scenario}-seed{seed}",
         rig=the_rig.name,
         description=(
-            f"simulated {scenario}, seed {seed}, {len(plans)} poses; ground truth in truth.json"
+            f"simulated {scenario}, seed {seed}, {len(poses)} poses; ground truth in truth.json"
         ),
         image_size=(the_rig.left.xdim, the_rig.left.ydim),
     )
@@ -342,11 +397,10 @@ def simulate(
         meta=meta,
         fiducials=the_rig.fiducials,
         arm=the_rig.arm,
-        model_sets=model_sets,
+        model_sets=[ModelSet("atlo", the_rig.left, the_rig.right)],
         poses=poses,
         truth=truth,
     )
-    return SimulationResult(out, len(plans), parsed, render_seconds, time.perf_counter() - start)
 
 
 def _plan(
