@@ -6,7 +6,7 @@ import csv
 import json
 import os
 import re
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from os import PathLike
 from pathlib import Path
@@ -534,29 +534,7 @@ def _read_poses(
             bad.append(Problem(file, line, "pose_id", message))
         else:
             seen[pose_id] = line
-        sol_text = cells["sol"].strip()
-        sol = int(sol_text) if sol_text.isascii() and sol_text.isdigit() else None
-        if sol is None:
-            message = f"sol is {cells['sol']!r}, expected a non-negative integer"
-            bad.append(Problem(file, line, "sol", message))
-        resolution = cells["resolution"].strip()
-        if resolution not in ("full", "half"):
-            message = f"resolution is {cells['resolution']!r}, expected 'full' or 'half'"
-            bad.append(Problem(file, line, "resolution", message))
-        angles = [_parse_float(cells[j]) for j in joints]
-        for j, value in zip(joints, angles, strict=True):
-            if value is None:
-                message = f"{j} is {cells[j]!r}, expected a number in radians"
-                bad.append(Problem(file, line, j, message))
-        optional: dict[str, Any] = {}
-        for column in OPTIONAL_FLOAT_COLUMNS:
-            text = cells.get(column, "").strip()
-            optional[column] = _parse_float(text) if text else None
-            if text and optional[column] is None:
-                message = f"{column} is {cells[column]!r}, expected {FLOAT_WHAT[column]}"
-                bad.append(Problem(file, line, column, message))
-        for column in OPTIONAL_TEXT_COLUMNS:
-            optional[column] = cells.get(column, "").strip() or None
+        sol, resolution, angles, optional = _pose_fields(file, line, cells, joints, bad)
         images: dict[str, Path | None] = {}
         survives = True
         for column in ("left_image", "right_image"):
@@ -587,6 +565,36 @@ def _read_poses(
             )
         )
     return poses, mentioned, problems
+
+
+def _pose_fields(
+    file: str, line: int, cells: Mapping[str, str], joints: Sequence[str], bad: list[Problem]
+) -> tuple[int | None, str, list[float | None], dict[str, Any]]:
+    """A row's sol, resolution, joint angles and optional columns; their problems to ``bad``."""
+    sol_text = cells["sol"].strip()
+    sol = int(sol_text) if sol_text.isascii() and sol_text.isdigit() else None
+    if sol is None:
+        message = f"sol is {cells['sol']!r}, expected a non-negative integer"
+        bad.append(Problem(file, line, "sol", message))
+    resolution = cells["resolution"].strip()
+    if resolution not in ("full", "half"):
+        message = f"resolution is {cells['resolution']!r}, expected 'full' or 'half'"
+        bad.append(Problem(file, line, "resolution", message))
+    angles = [_parse_float(cells[j]) for j in joints]
+    for j, value in zip(joints, angles, strict=True):
+        if value is None:
+            message = f"{j} is {cells[j]!r}, expected a number in radians"
+            bad.append(Problem(file, line, j, message))
+    optional: dict[str, Any] = {}
+    for column in OPTIONAL_FLOAT_COLUMNS:
+        text = cells.get(column, "").strip()
+        optional[column] = _parse_float(text) if text else None
+        if text and optional[column] is None:
+            message = f"{column} is {cells[column]!r}, expected {FLOAT_WHAT[column]}"
+            bad.append(Problem(file, line, column, message))
+    for column in OPTIONAL_TEXT_COLUMNS:
+        optional[column] = cells.get(column, "").strip() or None
+    return sol, resolution, angles, optional
 
 
 def _unknown_files(root: Path, model_sets: Iterable[str]) -> list[Path]:

@@ -136,25 +136,8 @@ def write_dataset(
     """
     root = Path(path).absolute()
     sets = list(model_sets.values()) if isinstance(model_sets, Mapping) else list(model_sets)
-    if not sets:
-        raise ValueError("model_sets must hold at least one ModelSet, got none")
-    if len({s.name for s in sets}) != len(sets):
-        raise ValueError(f"model_sets must have unique names, got {[s.name for s in sets]!r}")
-    if not fiducials or len({f.name for f in fiducials}) != len(fiducials):
-        raise ValueError(
-            "fiducials must be at least one, with unique names, got "
-            f"{[f.name for f in fiducials]!r}"
-        )
     n_joints = joint_count(arm)
-    ids = [p.pose_id for p in poses]
-    if len(set(ids)) != len(ids):
-        raise ValueError("poses must have unique pose_id values")
-    for pose in poses:
-        if pose.joint_angles.shape != (n_joints,):
-            raise ValueError(
-                f"pose {pose.pose_id!r}: joint_angles must have shape ({n_joints},) for this "
-                f"arm, got {pose.joint_angles.shape}"
-            )
+    _check_inputs(sets, fiducials, poses, n_joints)
     root.mkdir(parents=True, exist_ok=True)
 
     document: dict[str, Any] = {
@@ -170,18 +153,53 @@ def write_dataset(
     document.update({k: v for k, v in meta.extra.items() if k not in document})
     _write_json(root / "dataset.json", document)
     write_arm(arm, root / "arm.json")
-
     for model_set in sorted(sets, key=lambda s: s.name):
-        folder = root / "cameras" / model_set.name
-        folder.mkdir(parents=True, exist_ok=True)
-        pairs = [("left", folder, model_set.left), ("right", folder, model_set.right)]
-        if model_set.half_explicit and model_set.half_left and model_set.half_right:
-            (folder / "half").mkdir(exist_ok=True)
-            pairs += [("left", folder / "half", model_set.half_left)]
-            pairs += [("right", folder / "half", model_set.half_right)]
-        for side, where, model in pairs:
-            write_model(model, _model_file(where, side, model))
+        _write_model_set(root, model_set)
+    _write_poses(root, poses, n_joints)
+    if measurements is not None:
+        _write_measurements(root, measurements)
+    if truth is not None:
+        _write_json(root / "truth.json", truth)
+    return root
 
+
+def _check_inputs(
+    sets: Sequence[ModelSet], fiducials: Sequence[Fiducial], poses: Sequence[Pose], n_joints: int
+) -> None:
+    if not sets:
+        raise ValueError("model_sets must hold at least one ModelSet, got none")
+    if len({s.name for s in sets}) != len(sets):
+        raise ValueError(f"model_sets must have unique names, got {[s.name for s in sets]!r}")
+    if not fiducials or len({f.name for f in fiducials}) != len(fiducials):
+        raise ValueError(
+            "fiducials must be at least one, with unique names, got "
+            f"{[f.name for f in fiducials]!r}"
+        )
+    ids = [p.pose_id for p in poses]
+    if len(set(ids)) != len(ids):
+        raise ValueError("poses must have unique pose_id values")
+    for pose in poses:
+        if pose.joint_angles.shape != (n_joints,):
+            raise ValueError(
+                f"pose {pose.pose_id!r}: joint_angles must have shape ({n_joints},) for this "
+                f"arm, got {pose.joint_angles.shape}"
+            )
+
+
+def _write_model_set(root: Path, model_set: ModelSet) -> None:
+    """``cameras/NAME/``: both models, and ``half/`` when the half-resolution ones are explicit."""
+    folder = root / "cameras" / model_set.name
+    folder.mkdir(parents=True, exist_ok=True)
+    pairs = [("left", folder, model_set.left), ("right", folder, model_set.right)]
+    if model_set.half_explicit and model_set.half_left and model_set.half_right:
+        (folder / "half").mkdir(exist_ok=True)
+        pairs += [("left", folder / "half", model_set.half_left)]
+        pairs += [("right", folder / "half", model_set.half_right)]
+    for side, where, model in pairs:
+        write_model(model, _model_file(where, side, model))
+
+
+def _write_poses(root: Path, poses: Sequence[Pose], n_joints: int) -> None:
     joints = [f"joint{i}" for i in range(1, n_joints + 1)]
     fixed = ["pose_id", "sol", "resolution", *joints, "left_image", "right_image"]
     optional = [c for c in OPTIONAL_POSE_COLUMNS if any(getattr(p, c) is not None for p in poses)]
@@ -199,21 +217,19 @@ def write_dataset(
         rows.append(row)
     _write_csv(root / "poses.csv", [*fixed, *optional, *extra], rows)
 
-    if measurements is not None:
-        columns = list(MEASUREMENT_COLUMNS)
-        if any(m.score is not None for m in measurements):
-            columns.append("score")
-        extra = _extra_columns((m.extra for m in measurements), columns)
-        rows = []
-        for m in measurements:
-            row = [m.pose_id, m.camera, m.fiducial, _text(float(m.sample)), _text(float(m.line))]
-            if "score" in columns:
-                row.append(_text(m.score))
-            rows.append(row + [m.extra.get(c, "") for c in extra])
-        _write_csv(root / "measurements.csv", columns + extra, rows)
-    if truth is not None:
-        _write_json(root / "truth.json", truth)
-    return root
+
+def _write_measurements(root: Path, measurements: Sequence[Measurement]) -> None:
+    columns = list(MEASUREMENT_COLUMNS)
+    if any(m.score is not None for m in measurements):
+        columns.append("score")
+    extra = _extra_columns((m.extra for m in measurements), columns)
+    rows = []
+    for m in measurements:
+        row = [m.pose_id, m.camera, m.fiducial, _text(float(m.sample)), _text(float(m.line))]
+        if "score" in columns:
+            row.append(_text(m.score))
+        rows.append(row + [m.extra.get(c, "") for c in extra])
+    _write_csv(root / "measurements.csv", columns + extra, rows)
 
 
 def _write_json(path: Path, document: Mapping[str, Any]) -> None:
