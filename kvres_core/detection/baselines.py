@@ -35,8 +35,9 @@ acceptance rule from :func:`kvres_core.detection.acceptance.fit_acceptance`.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import cv2
 import numpy as np
@@ -310,11 +311,7 @@ def detect_ncc(
 
     if separation_px is None:
         separation_px = max(2.0, 0.5 * float(np.min(template.ring_radius_px)))
-    local_max = scores == cv2.dilate(scores, np.ones((3, 3), np.uint8))
-    yy, xx = np.ogrid[:window_px, :window_px]
-    far = (xx - i) ** 2 + (yy - j) ** 2 > separation_px**2
-    candidates = scores[local_max & far]
-    second = float(candidates.max()) if candidates.size else 0.0
+    second = _second_peak(scores, int(j), int(i), separation_px)
     ratio = max(second, 0.0) / peak if peak > 0.0 else math.nan
     if not peak > 0.0:
         return _result(
@@ -323,6 +320,15 @@ def detect_ncc(
     return _result(
         "ncc", template, ok=True, shift=shift, score=peak, sharpness=sharpness, ratio=ratio
     )
+
+
+def _second_peak(scores: FloatArray, j: int, i: int, separation_px: float) -> float:
+    """The highest local maximum farther than ``separation_px`` from (row j, column i), or 0."""
+    local_max = scores == cv2.dilate(scores, np.ones((3, 3), np.uint8))
+    yy, xx = np.ogrid[: scores.shape[0], : scores.shape[1]]
+    far = (xx - i) ** 2 + (yy - j) ** 2 > separation_px**2
+    candidates = scores[local_max & far]
+    return float(candidates.max()) if candidates.size else 0.0
 
 
 def _ring_ellipses(template: Template) -> list[tuple[FloatArray, FloatArray, float]]:
@@ -410,32 +416,10 @@ def detect_ellipse(
         return _result(
             "ellipse", template, ok=False, reason="the image is flat around the prediction"
         )
-    gray = _to_uint8(region)
-    gx = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3)
-    gy = cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3)
-    high_threshold = float(np.quantile(np.hypot(gx, gy), edge_quantile))
-    edges = cv2.Canny(
-        gray, low_threshold_factor * high_threshold, high_threshold, apertureSize=3, L2gradient=True
-    )
+    edges = _edges(region, edge_quantile, low_threshold_factor)
     contours, _ = cv2.findContours(edges, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
-
     rings = _ring_ellipses(template)
-    best: list[tuple[int, FloatArray] | None] = [None] * len(rings)
-    for contour in contours:
-        if contour.shape[0] < 6:
-            continue
-        (cx, cy), (a, b), _ = cv2.fitEllipse(contour)
-        axes = np.array(sorted((a, b)))
-        centre = np.array([cx, cy]) + low
-        for j, (ring_centre, ring_axes, _) in enumerate(rings):
-            if not np.all(np.abs(axes / ring_axes - 1.0) <= axis_tolerance):
-                continue
-            if np.any(np.abs(centre - ring_centre) > half):
-                continue
-            found = best[j]
-            if found is None or contour.shape[0] > found[0]:
-                best[j] = (int(contour.shape[0]), centre)
-    matched = [(j, item[1]) for j, item in enumerate(best) if item is not None]
+    matched = _match_rings(contours, rings, low, half, axis_tolerance)
     if not matched:
         return _result("ellipse", template, ok=False, reason="no edge contour fits a ring")
     correction = [
@@ -464,3 +448,42 @@ def detect_ellipse(
         balance=balance,
         n_rings=len(matched),
     )
+
+
+def _edges(
+    region: npt.NDArray[np.float32], edge_quantile: float, low_threshold_factor: float
+) -> npt.NDArray[Any]:
+    """Canny edges of the region scaled to 8 bits, the high threshold a gradient quantile."""
+    gray = _to_uint8(region)
+    gx = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3)
+    high_threshold = float(np.quantile(np.hypot(gx, gy), edge_quantile))
+    return cv2.Canny(
+        gray, low_threshold_factor * high_threshold, high_threshold, apertureSize=3, L2gradient=True
+    )
+
+
+def _match_rings(
+    contours: Sequence[Any],
+    rings: Sequence[tuple[FloatArray, FloatArray, float]],
+    low: npt.NDArray[Any],
+    half: int,
+    axis_tolerance: float,
+) -> list[tuple[int, FloatArray]]:
+    """Per ring (index j), the centre of the longest contour whose ellipse matches it."""
+    best: list[tuple[int, FloatArray] | None] = [None] * len(rings)
+    for contour in contours:
+        if contour.shape[0] < 6:
+            continue
+        (cx, cy), (a, b), _ = cv2.fitEllipse(contour)
+        axes = np.array(sorted((a, b)))
+        centre = np.array([cx, cy]) + low
+        for j, (ring_centre, ring_axes, _) in enumerate(rings):
+            if not np.all(np.abs(axes / ring_axes - 1.0) <= axis_tolerance):
+                continue
+            if np.any(np.abs(centre - ring_centre) > half):
+                continue
+            found = best[j]
+            if found is None or contour.shape[0] > found[0]:
+                best[j] = (int(contour.shape[0]), centre)
+    return [(j, item[1]) for j, item in enumerate(best) if item is not None]
