@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -245,52 +245,23 @@ def process_pose(
     kinematics = forward_kinematics(arm, pose.joint_angles[None, :], attitude_rad=_attitude(pose))
     T_rover_from_tool = np.asarray(kinematics.T_rover_from_tool[0], dtype=np.float64)
 
-    # Images are read only for the cameras that something must be detected in.
-    images: dict[Camera, npt.NDArray[Any] | None] = {"left": None, "right": None}
-    for camera in CAMERAS:
-        if all((camera, f.name) in measured for f in fiducials):
-            continue
-        image, reason = _load(pose, camera, image_loader)
-        if image is not None:
-            reason = _check_image(image, models[camera], camera)
-        if reason:
-            return _pose_failure(pose, model_set.name, reason, started)
-        images[camera] = image
-
+    images, reason = _read_images(pose, fiducials, measured, models, image_loader)
+    if reason:
+        return _pose_failure(pose, model_set.name, reason, started)
     results = []
     for fiducial in fiducials:
         centre = apply_transform(T_rover_from_tool, fiducial.xyz_m)
         normal = T_rover_from_tool[:3, :3] @ fiducial.unit_normal
-        per_camera: dict[Camera, CameraResult] = {}
-        for camera in CAMERAS:
-            model = models[camera]
-            if (camera, fiducial.name) in measured:
-                with np.errstate(invalid="ignore"):
-                    predicted = np.asarray(model.project(centre)[0], dtype=np.float64)
-                per_camera[camera] = _measured_camera(
-                    camera, predicted, measured[(camera, fiducial.name)]
-                )
-            else:
-                per_camera[camera] = _detect_camera(
-                    fiducial,
-                    T_rover_from_tool,
-                    camera,
-                    model,
-                    images[camera],
-                    pose.resolution,
-                    options,
-                )
+        per_camera = {
+            camera: _camera_result(
+                fiducial, T_rover_from_tool, centre, camera, models[camera], measured,
+                images[camera], pose.resolution, options,
+            )
+            for camera in CAMERAS
+        }  # fmt: skip
         results.append(
             _stereo(
-                fiducial,
-                per_camera,
-                models,
-                images,
-                centre,
-                normal,
-                acceptance,
-                options,
-                spec_mm,
+                fiducial, per_camera, models, images, centre, normal, acceptance, options, spec_mm
             )
         )
 
@@ -308,6 +279,46 @@ def process_pose(
         tuple(results),
         time.perf_counter() - started,
     )
+
+
+def _read_images(
+    pose: Pose,
+    fiducials: Sequence[Fiducial],
+    measured: Mapping[tuple[Camera, str], Measurement],
+    models: Mapping[Camera, CameraModel],
+    image_loader: ImageLoader,
+) -> tuple[dict[Camera, npt.NDArray[Any] | None], str]:
+    """The images of the cameras something must be detected in, or why one cannot be used."""
+    images: dict[Camera, npt.NDArray[Any] | None] = {"left": None, "right": None}
+    for camera in CAMERAS:
+        if all((camera, f.name) in measured for f in fiducials):
+            continue
+        image, reason = _load(pose, camera, image_loader)
+        if image is not None:
+            reason = _check_image(image, models[camera], camera)
+        if reason:
+            return images, reason
+        images[camera] = image
+    return images, ""
+
+
+def _camera_result(
+    fiducial: Fiducial,
+    T_rover_from_tool: FloatArray,
+    centre: FloatArray,
+    camera: Camera,
+    model: CameraModel,
+    measured: Mapping[tuple[Camera, str], Measurement],
+    image: npt.NDArray[Any] | None,
+    resolution: str,
+    options: DetectOptions,
+) -> CameraResult:
+    """One fiducial in one camera: measured by another tool, or detected."""
+    if (camera, fiducial.name) in measured:
+        with np.errstate(invalid="ignore"):
+            predicted = np.asarray(model.project(centre)[0], dtype=np.float64)
+        return _measured_camera(camera, predicted, measured[(camera, fiducial.name)])
+    return _detect_camera(fiducial, T_rover_from_tool, camera, model, image, resolution, options)
 
 
 def _stereo(
