@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -153,6 +154,26 @@ def _normal_image_point(
     return uv
 
 
+def _view_angle_deg(camera: CameraLike, template: Template, point: FloatArray) -> float:
+    """Angle between the plate normal and the line of sight through ``point``, degrees."""
+    origin, _ = camera.unproject(np.asarray(point, dtype=np.float64))
+    to_camera = np.asarray(origin, dtype=np.float64) - template.centre_in_rover
+    cos_angle = float(to_camera @ template.normal_in_rover / np.linalg.norm(to_camera))
+    return math.degrees(math.acos(min(1.0, max(-1.0, cos_angle))))
+
+
+def _saturated_fraction(img: npt.NDArray[Any], points: FloatArray, level: float) -> float:
+    """Share of the points whose 2 x 2 interpolation neighbourhood holds a pixel >= level."""
+    base = np.floor(points).astype(np.int64)
+    hit = np.zeros(points.shape[0], dtype=bool)
+    for dx in (0, 1):
+        for dy in (0, 1):
+            col = np.clip(base[:, 0] + dx, 0, img.shape[1] - 1)
+            row = np.clip(base[:, 1] + dy, 0, img.shape[0] - 1)
+            hit |= img[row, col] >= level
+    return float(np.mean(hit))
+
+
 def detection_metrics(
     image: npt.ArrayLike,
     template: Template,
@@ -200,10 +221,7 @@ def detection_metrics(
     view_angle = nan
     normal_uv = np.full(2, np.nan)
     if template.ok:
-        origin, _ = camera.unproject(np.asarray(point, dtype=np.float64))
-        to_camera = np.asarray(origin, dtype=np.float64) - template.centre_in_rover
-        cos_angle = float(to_camera @ template.normal_in_rover / np.linalg.norm(to_camera))
-        view_angle = math.degrees(math.acos(min(1.0, max(-1.0, cos_angle))))
+        view_angle = _view_angle_deg(camera, template, point)
         normal_uv = _normal_image_point(camera, template.centre_in_rover, template.normal_in_rover)
     if not (template.ok and found):
         return DetectionMetrics(
@@ -234,19 +252,8 @@ def detection_metrics(
     )
     largest = float(np.max(ring_steps))
     balance = float(np.min(ring_steps)) / largest if largest > 0.0 else nan
-
     level = saturation_level(img) if saturation_dn is None else float(saturation_dn)
-    if math.isfinite(level):
-        base = np.floor(points).astype(np.int64)
-        hit = np.zeros(points.shape[0], dtype=bool)
-        for dx in (0, 1):
-            for dy in (0, 1):
-                col = np.clip(base[:, 0] + dx, 0, img.shape[1] - 1)
-                row = np.clip(base[:, 1] + dy, 0, img.shape[0] - 1)
-                hit |= img[row, col] >= level
-        saturated = float(np.mean(hit))
-    else:
-        saturated = 0.0
+    saturated = _saturated_fraction(img, points, level) if math.isfinite(level) else 0.0
 
     return DetectionMetrics(
         ok=True,
