@@ -206,12 +206,11 @@ def lab_poses(
     kept when the solution reaches the target to 0.1 mm and 0.1 mrad; a position is kept when
     all its orientations are.
 
-    Placements are drawn in rounds of 4 per missing position, up to ``max_rounds`` rounds.
-    Only about 5 % of the lab rig's placements are kept with the default orientations (most
-    fail the first one, 0.25 rad to the left, often at the shoulder's limit), so the last
-    missing position gets few draws a round and may need many rounds: a limit of 20 rounds
-    left seeds 0 and 6 one position short of 24. The rounds are the same for any limit, so a
-    grid found within fewer rounds does not depend on ``max_rounds``.
+    Placements are drawn in rounds of 4 per missing position, up to ``max_rounds`` rounds:
+    few placements reach every default orientation (the first, 0.25 rad to the left, is often
+    beyond the shoulder's limit), so the last missing positions may need many rounds. The
+    rounds are the same for any limit, so a grid found within fewer rounds does not depend on
+    ``max_rounds``.
 
     Returns
     -------
@@ -240,52 +239,9 @@ def lab_poses(
         for q0 in draws.joint_angles:
             if index >= n_positions:
                 break
-            tool0 = forward_kinematics(rig.arm, q0[None, :], deflection=False).T_rover_from_tool[0]
-            target = tool0[:3, :3] @ centre_in_tool + tool0[:3, 3]
-            normal0 = tool0[:3, :3] @ normal_in_tool
-            solutions = []
-            start = np.clip(q0, lo, hi)
-            memo: dict[bytes, tuple[FloatArray, ...]] = {}
-
-            def point(
-                q: FloatArray, memo: dict[bytes, tuple[FloatArray, ...]] = memo
-            ) -> tuple[FloatArray, ...]:
-                # the solver asks for the residual and the Jacobian at the same q: one FK
-                key = q.tobytes()
-                if key not in memo:
-                    memo.clear()
-                    memo[key] = _tool_point(rig, q, centre_in_tool, normal_in_tool)
-                return memo[key]
-
-            for az in azimuths_rad:
-                for el in elevations_rad:
-                    n_goal = _approach(az, el, normal0)
-
-                    def residual(
-                        q: FloatArray, n_goal: FloatArray = n_goal, target: FloatArray = target
-                    ) -> FloatArray:
-                        p, n, _ = point(q)
-                        return np.concatenate([p - target, 0.1 * (n - n_goal)])
-
-                    def jacobian(q: FloatArray) -> FloatArray:
-                        return point(q)[2]
-
-                    fit = least_squares(
-                        residual,
-                        start,
-                        jac=jacobian,
-                        bounds=(lo, hi),
-                        xtol=1e-12,
-                        ftol=1e-12,
-                        max_nfev=100,
-                    )
-                    if np.all(np.abs(fit.fun[:3]) < 1e-4) and np.all(np.abs(fit.fun[3:]) < 1e-5):
-                        solutions.append((fit.x, az, el))
-                        start = fit.x  # the next orientation is a small turn from this one
-                    else:
-                        break
-                if len(solutions) < len(elevations_rad) * (azimuths_rad.index(az) + 1):
-                    break
+            solutions = _orientations(
+                rig, q0, (lo, hi), centre_in_tool, normal_in_tool, azimuths_rad, elevations_rad
+            )
             if len(solutions) == len(azimuths_rad) * len(elevations_rad):
                 for q, az, el in solutions:
                     out_q.append(q)
@@ -297,3 +253,64 @@ def lab_poses(
             f"max_rounds={max_rounds} rounds of draws"
         )
     return np.asarray(out_q), labels
+
+
+def _orientations(
+    rig: Rig,
+    q0: FloatArray,
+    bounds: tuple[FloatArray, FloatArray],
+    centre_in_tool: FloatArray,
+    normal_in_tool: FloatArray,
+    azimuths_rad: tuple[float, ...],
+    elevations_rad: tuple[float, ...],
+) -> list[tuple[FloatArray, float, float]]:
+    """The arm solved for the tool position of ``q0`` with its normal turned by each
+    (azimuth, elevation), in order, until one does not reach the target."""
+    tool0 = forward_kinematics(rig.arm, q0[None, :], deflection=False).T_rover_from_tool[0]
+    target = tool0[:3, :3] @ centre_in_tool + tool0[:3, 3]
+    normal0 = tool0[:3, :3] @ normal_in_tool
+    solutions = []
+    lo, hi = bounds
+    start = np.clip(q0, lo, hi)
+    memo: dict[bytes, tuple[FloatArray, ...]] = {}
+
+    def point(
+        q: FloatArray, memo: dict[bytes, tuple[FloatArray, ...]] = memo
+    ) -> tuple[FloatArray, ...]:
+        # the solver asks for the residual and the Jacobian at the same q: one FK
+        key = q.tobytes()
+        if key not in memo:
+            memo.clear()
+            memo[key] = _tool_point(rig, q, centre_in_tool, normal_in_tool)
+        return memo[key]
+
+    for az in azimuths_rad:
+        for el in elevations_rad:
+            n_goal = _approach(az, el, normal0)
+
+            def residual(
+                q: FloatArray, n_goal: FloatArray = n_goal, target: FloatArray = target
+            ) -> FloatArray:
+                p, n, _ = point(q)
+                return np.concatenate([p - target, 0.1 * (n - n_goal)])
+
+            def jacobian(q: FloatArray) -> FloatArray:
+                return point(q)[2]
+
+            fit = least_squares(
+                residual,
+                start,
+                jac=jacobian,
+                bounds=(lo, hi),
+                xtol=1e-12,
+                ftol=1e-12,
+                max_nfev=100,
+            )
+            if np.all(np.abs(fit.fun[:3]) < 1e-4) and np.all(np.abs(fit.fun[3:]) < 1e-5):
+                solutions.append((fit.x, az, el))
+                start = fit.x  # the next orientation is a small turn from this one
+            else:
+                break
+        if len(solutions) < len(elevations_rad) * (azimuths_rad.index(az) + 1):
+            break
+    return solutions
