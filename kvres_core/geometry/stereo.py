@@ -150,6 +150,30 @@ def _residuals(
     return np.concatenate([uv_l - uv_left, uv_r - uv_right], axis=-1), jac
 
 
+def _halve_until_better(
+    left: CameraModel,
+    right: CameraModel,
+    q_l: FloatArray,
+    q_r: FloatArray,
+    x: FloatArray,
+    step: FloatArray,
+    cost: FloatArray,
+    max_halvings: int,
+) -> tuple[FloatArray, BoolArray]:
+    """The trial points ``x + step``, each step (in place) halved while the cost rises, up to
+    ``max_halvings`` times; and which points are still worse."""
+    trial = x + step
+    for _ in range(max_halvings + 1):
+        r_trial, _ = _residuals(left, right, q_l, q_r, trial, jacobian=False)
+        cost_trial = np.sum(r_trial * r_trial, axis=-1)
+        worse = ~(cost_trial <= cost)
+        if not np.any(worse):
+            break
+        step[worse] *= 0.5
+        trial[worse] = x[worse] + step[worse]
+    return trial, worse
+
+
 def refine_points(
     left: CameraModel,
     right: CameraModel,
@@ -221,20 +245,53 @@ def refine_points(
         normal = normal + mu[:, None, None] * np.eye(3)
         step = -np.linalg.solve(normal, (jt @ r[..., None]))[..., 0]
         cost = np.sum(r * r, axis=-1)
-        trial = x[idx] + step
-        for _ in range(max_halvings + 1):
-            r_trial, _ = _residuals(left, right, q_l[idx], q_r[idx], trial, jacobian=False)
-            cost_trial = np.sum(r_trial * r_trial, axis=-1)
-            worse = ~(cost_trial <= cost)
-            if not np.any(worse):
-                break
-            step[worse] *= 0.5
-            trial[worse] = x[idx[worse]] + step[worse]
+        trial, worse = _halve_until_better(
+            left, right, q_l[idx], q_r[idx], x[idx], step, cost, max_halvings
+        )
         x[idx[~worse]] = trial[~worse]
         done = worse | (np.linalg.norm(step, axis=-1) < tolerance_m)
         converged[idx[done]] = True
         active[idx[done]] = False
     return x, converged, iterations
+
+
+def _refine_in_place(
+    left: CameraModel,
+    right: CameraModel,
+    q_l: FloatArray,
+    q_r: FloatArray,
+    points: FloatArray,
+    reason: npt.NDArray[np.object_],
+    rays: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    max_iterations: int,
+    tolerance_m: float,
+) -> int:
+    """Refine the points with no ``reason`` yet (:func:`refine_points`), in place, and give a
+    reason to those that did not converge or moved behind a camera; the iterations made."""
+    o_l, d_l, o_r, d_r = rays
+    usable = reason == ""
+    refined, converged, iterations = refine_points(
+        left,
+        right,
+        q_l[usable],
+        q_r[usable],
+        points[usable],
+        max_iterations=max_iterations,
+        tolerance_m=tolerance_m,
+    )
+    points[usable] = refined
+    idx = np.flatnonzero(usable)
+    reason[idx[~converged]] = "refinement did not converge"
+    # The refined point must still lie in front of both cameras.
+    s_l = _dot(refined - o_l[usable], d_l[usable])
+    s_r = _dot(refined - o_r[usable], d_r[usable])
+    for where, text in (
+        (~(s_l > 0) & ~(s_r > 0), "behind both cameras"),
+        (~(s_l > 0) & (s_r > 0), "behind the left camera"),
+        ((s_l > 0) & ~(s_r > 0), "behind the right camera"),
+    ):
+        reason[idx[where & converged]] = text
+    return iterations
 
 
 def triangulate(
@@ -306,28 +363,9 @@ def triangulate(
 
     iterations = 0
     if refine:
-        usable = reason == ""
-        refined, converged, iterations = refine_points(
-            left,
-            right,
-            q_l[usable],
-            q_r[usable],
-            points[usable],
-            max_iterations=max_iterations,
-            tolerance_m=tolerance_m,
+        iterations = _refine_in_place(
+            left, right, q_l, q_r, points, reason, (o_l, d_l, o_r, d_r), max_iterations, tolerance_m
         )
-        points[usable] = refined
-        idx = np.flatnonzero(usable)
-        reason[idx[~converged]] = "refinement did not converge"
-        # The refined point must still lie in front of both cameras.
-        s_l = _dot(refined - o_l[usable], d_l[usable])
-        s_r = _dot(refined - o_r[usable], d_r[usable])
-        for where, text in (
-            (~(s_l > 0) & ~(s_r > 0), "behind both cameras"),
-            (~(s_l > 0) & (s_r > 0), "behind the left camera"),
-            ((s_l > 0) & ~(s_r > 0), "behind the right camera"),
-        ):
-            reason[idx[where & converged]] = text
 
     with np.errstate(invalid="ignore"):
         uv_l, _ = left.project(points)
