@@ -83,22 +83,11 @@ def _chi_of_theta(linearity: float, theta: FloatArray) -> tuple[FloatArray, Floa
     return theta, np.ones_like(theta)
 
 
-def cahvore_project(
-    model: CAHVORE,
-    points: FloatArray,
-    *,
-    jacobian: bool = False,
-    tol: float = NEWTON_TOL,
-    max_iter: int = CAHVORE_MAX_ITER,
-) -> tuple[FloatArray, FloatArray, FloatArray | None]:
-    """cmod_cahvore_3d_to_2d over arrays: uv (N, 2), range (N,), d uv / d points (N, 2, 3)."""
-    o, r, e, lin = model.o, model.r, model.e, model.linearity
-    p_c = points - model.c
-    zeta = dot(p_c, o)
-    lam3 = p_c - scaled(zeta, o)
-    lam = norm(lam3)
-
-    # Newton's method on g(theta) of eq. (2); upsilon is g'(theta)
+def _newton_theta(
+    zeta: FloatArray, lam: FloatArray, e: FloatArray, tol: float, max_iter: int
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Newton's method on g(theta) of eq. (2): theta, its cosine and sine, and upsilon =
+    g'(theta), each as at the point's last iteration."""
     theta = np.arctan2(lam, zeta)
     dtheta = np.ones_like(theta)
     costh = np.zeros_like(theta)
@@ -126,6 +115,51 @@ def cahvore_project(
         moving = active & (np.abs(ups) > EPSILON)
         dtheta = np.where(active, np.where(moving, g / np.where(moving, ups, 1.0), 0.0), dtheta)
         theta = np.where(moving, theta - dtheta, theta)
+    return theta, costh, sinth, upsilon
+
+
+def _newton_chi(
+    chip: FloatArray, r: FloatArray, tol: float, max_iter: int
+) -> tuple[FloatArray, FloatArray]:
+    """Newton's method on (1 + r0) chi + r1 chi^3 + r2 chi^5 = chi': chi and chi^3 (as at the
+    point's last iteration)."""
+    chi = chip.copy()
+    dchi = np.ones_like(chi)
+    chi3 = np.zeros_like(chi)
+    active = np.ones(chi.shape, dtype=bool)
+    for _ in range(max_iter):
+        c2 = chi * chi
+        c3 = chi * c2
+        c4 = chi * c3
+        c5 = chi * c4
+        chi3 = np.where(active, c3, chi3)
+        active &= ~(np.abs(dchi) < tol)
+        if not active.any():
+            break
+        deriv = (1 + r[0]) + 3 * r[1] * c2 + 5 * r[2] * c4
+        step = ((1 + r[0]) * chi + r[1] * c3 + r[2] * c5 - chip) / deriv
+        dchi = np.where(active, step, dchi)
+        chi = np.where(active, chi - dchi, chi)
+    return chi, chi3
+
+
+def cahvore_project(
+    model: CAHVORE,
+    points: FloatArray,
+    *,
+    jacobian: bool = False,
+    tol: float = NEWTON_TOL,
+    max_iter: int = CAHVORE_MAX_ITER,
+) -> tuple[FloatArray, FloatArray, FloatArray | None]:
+    """cmod_cahvore_3d_to_2d over arrays: uv (N, 2), range (N,), d uv / d points (N, 2, 3)."""
+    o, r, e, lin = model.o, model.r, model.e, model.linearity
+    p_c = points - model.c
+    zeta = dot(p_c, o)
+    lam3 = p_c - scaled(zeta, o)
+    lam = norm(lam3)
+
+    # Newton's method on g(theta) of eq. (2); upsilon is g'(theta)
+    theta, costh, sinth, upsilon = _newton_theta(zeta, lam, e, tol, max_iter)
 
     out_of_bounds = ~(theta * abs(lin) < math.pi / 2 - EPSILON)
     small = theta < _SMALL
@@ -186,23 +220,7 @@ def cahvore_ray(
     chip = lambdap / zetap
 
     # Newton's method on (1 + r0) chi + r1 chi^3 + r2 chi^5 = chi'
-    chi = chip.copy()
-    dchi = np.ones_like(chi)
-    chi3 = np.zeros_like(chi)
-    active = np.ones(chi.shape, dtype=bool)
-    for _ in range(max_iter):
-        c2 = chi * chi
-        c3 = chi * c2
-        c4 = chi * c3
-        c5 = chi * c4
-        chi3 = np.where(active, c3, chi3)
-        active &= ~(np.abs(dchi) < tol)
-        if not active.any():
-            break
-        deriv = (1 + r[0]) + 3 * r[1] * c2 + 5 * r[2] * c4
-        step = ((1 + r[0]) * chi + r[1] * c3 + r[2] * c5 - chip) / deriv
-        dchi = np.where(active, step, dchi)
-        chi = np.where(active, chi - dchi, chi)
+    chi, chi3 = _newton_chi(chip, r, tol, max_iter)
 
     # theta from chi, inverting eq. (1)
     linchi = lin * chi
