@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from kvres_core._types import FloatArray
+from kvres_core._types import FloatArray, Vector3
 from kvres_core.errors import ArmModelError
 from kvres_core.transforms import make_transform, matrix_from_rpy
 
@@ -47,7 +47,6 @@ __all__ = [
     "write_arm",
 ]
 
-Vector3 = tuple[float, float, float]
 
 CONVENTION = "dh_standard"
 MARS_GRAVITY_M_S2 = 3.71

@@ -32,6 +32,7 @@ from typing import Any
 
 import pvl
 
+from kvres_core._types import Vector3
 from kvres_core.arm.kinematics import attitude_from_gravity, mer_tool_from_frame
 from kvres_core.errors import LabelError
 from kvres_core.io.pds import LabelSource, load_label
@@ -45,8 +46,6 @@ _ARM_GROUPS = ("IDD_ARTICULATION_STATE", "ARM_ARTICULATION_STATE")
 _FRAME_GROUPS = ("IDD_COORDINATE_SYSTEM", "ARM_COORDINATE_SYSTEM")
 _SECONDARY = ("POTENTIOMETER", "RESOLVER")
 _TIME = re.compile(r"^\s*(\d{1,2}):(\d{2}):(\d{2}(?:\.\d*)?)\s*$")
-
-Vector3 = tuple[float, float, float]
 
 
 @dataclass(frozen=True)

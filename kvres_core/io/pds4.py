@@ -41,6 +41,7 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
+from kvres_core._types import Vector3
 from kvres_core.arm.kinematics import attitude_from_gravity
 from kvres_core.camera import CAHV, CAHVOR, CAHVORE, CameraModel
 from kvres_core.errors import LabelError
@@ -75,8 +76,6 @@ _DTYPES = {
     "SignedMSB2": ">i2",
     "SignedLSB2": "<i2",
 }
-
-Vector3 = tuple[float, float, float]
 
 
 @dataclass(frozen=True)

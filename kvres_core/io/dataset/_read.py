@@ -95,16 +95,21 @@ def _key_line(obj: object, key: str) -> int | None:
     return lines.get(key, getattr(obj, "line", None))
 
 
-def _read_meta(root: Path) -> tuple[DatasetMeta, tuple[Fiducial, ...]]:
-    file = "dataset.json"
+def _read_json(root: Path, file: str, expected: str) -> Any:
+    """The JSON document ``root / file`` (with its line numbers), or a DatasetError."""
     path = root / file
     if not path.is_file():
-        raise _fail(file, None, None, f"not found in {root}, expected the dataset's metadata")
+        raise _fail(file, None, None, f"not found in {root}, expected {expected}")
     try:
-        data = _json_lines.loads(_read_text(path, file))
+        return _json_lines.loads(_read_text(path, file))
     except json.JSONDecodeError as exc:
         message = f"is not valid JSON: {exc.msg} (column {exc.colno})"
         raise _fail(file, exc.lineno, None, message) from exc
+
+
+def _read_meta(root: Path) -> tuple[DatasetMeta, tuple[Fiducial, ...]]:
+    file = "dataset.json"
+    data = _read_json(root, file, "the dataset's metadata")
     if not isinstance(data, dict):
         raise _fail(file, 1, None, f"holds {type(data).__name__}, expected a JSON object")
 
@@ -184,14 +189,7 @@ def _line_of_field(tree: object, field_path: str) -> int | None:
 
 def _read_arm(root: Path) -> ArmModel:
     file = "arm.json"
-    path = root / file
-    if not path.is_file():
-        raise _fail(file, None, None, f"not found in {root}, expected the nominal arm model")
-    try:
-        data = _json_lines.loads(_read_text(path, file))
-    except json.JSONDecodeError as exc:
-        message = f"is not valid JSON: {exc.msg} (column {exc.colno})"
-        raise _fail(file, exc.lineno, None, message) from exc
+    data = _read_json(root, file, "the nominal arm model")
     try:
         return arm_from_dict(data, where=file)
     except KVResError as exc:
