@@ -17,8 +17,8 @@ Modules and their public names (import them from the module):
 ``detector``
     Fiducial detection by directed-edge template correlation, pixel then sub-pixel.
     DEFAULT_CANDIDATES, DEFAULT_CANDIDATE_RATIO, DEFAULT_CLIP_QUANTILE, DEFAULT_WINDOW_PX,
-    Detection, detect_fiducial, detect_fiducials, edge_points, resolve_window, sample_image,
-    score_shifts
+    Detection, default_separation, detect_fiducial, detect_fiducials, edge_points,
+    resolve_window, sample_image, score_shifts
 ``ellipse_normal``
     A plate's normal from OpenCV ellipse fits of its rings: the baseline for the plate normal.
     ellipse_normal

@@ -44,7 +44,7 @@ import numpy as np
 import numpy.typing as npt
 
 from kvres_core._types import FloatArray, IntArray
-from kvres_core.detection.detector import resolve_window
+from kvres_core.detection.detector import default_separation, resolve_window
 from kvres_core.detection.score_maps import check_image
 from kvres_core.detection.template import Resolution, Template
 
@@ -310,7 +310,7 @@ def detect_ncc(
     sharpness = -max(cx, cy) / peak if peak > 0.0 else math.nan
 
     if separation_px is None:
-        separation_px = max(2.0, 0.5 * float(np.min(template.ring_radius_px)))
+        separation_px = default_separation(template)
     second = _second_peak(scores, int(j), int(i), separation_px)
     ratio = max(second, 0.0) / peak if peak > 0.0 else math.nan
     if not peak > 0.0:

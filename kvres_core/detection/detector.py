@@ -12,14 +12,11 @@ rings): the searched pixels are clipped at the 98th percentile of the searched p
 scoring, so that a glint adds no more than the plate's brightest ring; and the peak is chosen,
 among the five highest local maxima of the integer map, as the one whose every ring supports it
 best (the smallest over rings of the median step across the ring), so that a few strong edges
-do not outvote a whole dimmed plate. On the half-resolution challenge sets of
-``benchmarks/fit_acceptance.py`` the two raise the share of detectable plates found within
-0.5 px from 88.1 % to 93.8 % (seed 4103) and from 94.6 % to 96.9 % (seed 4101); either alone
-gives about half of that. The choice among candidates is made only when it can matter, when
-the best runner-up apart from the highest peak scores at least half of it
-(:data:`DEFAULT_CANDIDATE_RATIO`): 12-20 % of the challenge sets' detections, with the same
-share found. The maps are KVRes eq. 3 of the clipped pixels; ``clip_quantile=None,
-n_candidates=1`` gives the plain search.
+do not outvote a whole dimmed plate (README, "What it measures", gives what the two gain on
+the challenge sets of ``benchmarks/fit_acceptance.py``). The choice among candidates is made
+only when it can matter, when the best runner-up apart from the highest peak scores at least
+half of it (:data:`DEFAULT_CANDIDATE_RATIO`). The maps are KVRes eq. 3 of the clipped pixels;
+``clip_quantile=None, n_candidates=1`` gives the plain search.
 
 Scores are reported raw and normalised: divided by the number of template points and by a
 robust contrast of the searched patch (95th minus 5th percentile), so that one threshold
@@ -66,6 +63,7 @@ __all__ = [
     "DEFAULT_CLIP_QUANTILE",
     "DEFAULT_WINDOW_PX",
     "Detection",
+    "default_separation",
     "detect_fiducial",
     "detect_fiducials",
     "edge_points",
@@ -96,11 +94,14 @@ plate whose rings dust has dimmed."""
 DEFAULT_CANDIDATE_RATIO = 0.5
 """The choice among candidates (:data:`DEFAULT_CANDIDATES`) is made only when the integer map's
 best separated runner-up scores at least this share of its highest peak: a clear peak is
-taken as it is, and most detections skip the step's cost. On the challenge sets of
-``benchmarks/fit_acceptance.py`` (seeds 4100-4103) the detectable plates found within
-tolerance were, always weighing / gated at 0.5 / 0.6 / 0.7 / 0.8 / highest peak only:
-1564 / 1565 / 1562 / 1558 / 1554 / 1536 of 1624; at 0.5 the step runs on 12-20 % of the
-detections."""
+taken as it is, and most detections skip the step's cost; the README gives the plates found
+on the challenge sets for other ratios."""
+
+
+def default_separation(template: Template) -> float:
+    """Least distance of a second peak from the first, pixels: half the smallest ring's
+    projected radius, at least 2 px."""
+    return max(2.0, 0.5 * min(template.ring_radius_px.tolist()))
 
 
 def resolve_window(window_px: int | None, resolution: Resolution) -> int:
@@ -423,7 +424,7 @@ def detect_fiducial(
     scale = 1.0 / (n * contrast)
     raw, scores, inside = _coarse_scores(coarse, window_px, scale)
     if separation_px is None:
-        separation_px = max(2.0, 0.5 * min(template.ring_radius_px.tolist()))
+        separation_px = default_separation(template)
     j, i, best_raw = _integer_peak(
         raw,
         inside,
