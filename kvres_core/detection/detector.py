@@ -101,7 +101,7 @@ on the challenge sets for other ratios."""
 def default_separation(template: Template) -> float:
     """Least distance of a second peak from the first, pixels: half the smallest ring's
     projected radius, at least 2 px."""
-    return max(2.0, 0.5 * min(template.ring_radius_px.tolist()))
+    return float(max(2.0, 0.5 * min(template.ring_radius_px.tolist())))
 
 
 def resolve_window(window_px: int | None, resolution: Resolution) -> int:
