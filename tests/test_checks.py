@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from kvres_core._checks import as_float_array, check_shape
+from kvres_core._checks import as_float_array, check_shape, finite_or_none
 from kvres_core.transforms import (
     invert_transform,
     make_transform,
@@ -46,3 +46,10 @@ def test_rotvec_round_trip_and_axis() -> None:
 def test_invert_transform() -> None:
     t = make_transform(matrix_from_rpy([0.3, 0.2, -1.0]), [1.0, -2.0, 0.5])
     np.testing.assert_allclose(invert_transform(t) @ t, np.eye(4), atol=1e-14)
+
+
+def test_finite_or_none_keeps_numbers_and_drops_nan_and_infinities() -> None:
+    value = finite_or_none(np.float64(1.25))
+    assert value == 1.25 and type(value) is float
+    assert finite_or_none(3) == 3.0
+    assert [finite_or_none(x) for x in (np.nan, np.inf, -np.inf)] == [None, None, None]
