@@ -1,4 +1,4 @@
-"""The arm model as data: :class:`Joint`, :class:`Pose`, :class:`ArmModel` and ``arm.json`` I/O.
+"""The arm model as data: :class:`Joint`, :class:`RigidPose`, :class:`ArmModel`, ``arm.json`` I/O.
 
 ``arm.json`` (``spec/dataset-v1.md``) holds a standard-DH arm::
 
@@ -30,8 +30,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import numpy.typing as npt
 
+from kvres_core._types import FloatArray, Vector3
 from kvres_core.errors import ArmModelError
 from kvres_core.transforms import make_transform, matrix_from_rpy
 
@@ -40,22 +40,20 @@ __all__ = [
     "MARS_GRAVITY_M_S2",
     "ArmModel",
     "Joint",
-    "Pose",
+    "RigidPose",
     "arm_from_dict",
     "arm_to_dict",
     "read_arm",
     "write_arm",
 ]
 
-FloatArray = npt.NDArray[np.float64]
-Vector3 = tuple[float, float, float]
 
 CONVENTION = "dh_standard"
 MARS_GRAVITY_M_S2 = 3.71
 
 
 @dataclass(frozen=True)
-class Pose:
+class RigidPose:
     """A rigid pose: position ``xyz_m`` and rotation R = Rz(y) · Ry(p) · Rx(r) from ``rpy_rad``."""
 
     xyz_m: Vector3 = (0.0, 0.0, 0.0)
@@ -96,8 +94,8 @@ class ArmModel:
 
     name: str
     joints: tuple[Joint, ...]
-    base: Pose = Pose()
-    tool: Pose = Pose()
+    base: RigidPose = RigidPose()
+    tool: RigidPose = RigidPose()
     gravity_m_s2: float = MARS_GRAVITY_M_S2
     convention: str = CONVENTION
 
@@ -169,9 +167,9 @@ def _mapping(value: Any, where: str, field: str) -> dict[str, Any]:
     return value
 
 
-def _pose(value: Any, where: str, field: str) -> Pose:
+def _pose(value: Any, where: str, field: str) -> RigidPose:
     data = _mapping(value, where, field)
-    return Pose(
+    return RigidPose(
         xyz_m=_vector(data.get("xyz_m", [0.0, 0.0, 0.0]), where, f"{field}.xyz_m", "metres"),
         rpy_rad=_vector(data.get("rpy_rad", [0.0, 0.0, 0.0]), where, f"{field}.rpy_rad", "radians"),
     )
@@ -243,7 +241,7 @@ def arm_from_dict(data: Any, *, where: str = "arm.json") -> ArmModel:
     )
 
 
-def _pose_dict(pose: Pose) -> dict[str, list[float]]:
+def _pose_dict(pose: RigidPose) -> dict[str, list[float]]:
     return {"xyz_m": list(pose.xyz_m), "rpy_rad": list(pose.rpy_rad)}
 
 

@@ -23,7 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from kvres_core.camera._base import FloatArray, ModelBase
+from kvres_core._types import FloatArray
+from kvres_core.camera._base import ModelBase
 from kvres_core.camera.cahv import CAHV
 from kvres_core.camera.cahvor import CAHVOR
 from kvres_core.camera.cahvore import CAHVORE, MTYPES

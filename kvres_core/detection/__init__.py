@@ -8,17 +8,17 @@ Modules and their public names (import them from the module):
 
 ``acceptance``
     Automatic acceptance of detections: a threshold rule fitted to a target type I rate.
-    BATCH_METRICS, DEFAULT_FIT_METRICS, METRIC_SENSE, AcceptanceReport, AcceptanceRule,
-    Threshold, evaluate_acceptance, fit_acceptance, read_rule, rule_from_dict, rule_to_dict,
-    write_rule
+    BATCH_METRICS, DEFAULT_FIT_METRICS, DEFAULT_RULE_NAME, METRIC_SENSE, AcceptanceReport,
+    AcceptanceRule, Threshold, default_rule, evaluate_acceptance, fit_acceptance, read_rule,
+    rule_from_dict, rule_to_dict, write_rule
 ``baselines``
     The alternatives the detector is benchmarked against: image correlation and an ellipse fit.
     BaselineDetection, Method, detect_ellipse, detect_ncc, render_template
 ``detector``
     Fiducial detection by directed-edge template correlation, pixel then sub-pixel.
     DEFAULT_CANDIDATES, DEFAULT_CANDIDATE_RATIO, DEFAULT_CLIP_QUANTILE, DEFAULT_WINDOW_PX,
-    Detection, detect_fiducial, detect_fiducials, edge_points, resolve_window, sample_image,
-    score_shifts
+    Detection, default_separation, detect_fiducial, detect_fiducials, edge_points,
+    resolve_window, sample_image, score_shifts
 ``ellipse_normal``
     A plate's normal from OpenCV ellipse fits of its rings: the baseline for the plate normal.
     ellipse_normal
@@ -41,5 +41,6 @@ Modules and their public names (import them from the module):
     patch_quantiles, sample_image, score_shifts, search_points, steps_at
 ``template``
     Directed-edge templates of ring fiducials, projected with no rectification.
-    CameraLike, Resolution, Template, build_template, build_templates, view_geometry
+    CameraLike, Resolution, Template, build_template, build_templates, clear_template_cache,
+    view_geometry
 """

@@ -10,7 +10,6 @@ whose :meth:`~Diagnosis.to_report` is the ``diagnosis`` section of report.json a
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -18,14 +17,19 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from kvres_core._checks import finite_or_none
+from kvres_core._types import BoolArray, FloatArray
 from kvres_core.arm.kinematics import ArmModel, apply_arm_changes
 from kvres_core.camera import CameraModel
 from kvres_core.diagnosis.causes import Cause, World, apply_causes
 from kvres_core.diagnosis.changepoint import gate
 
 __all__ = [
+    "DRIFTING_FORMS",
     "DRIVEN",
     "FORMS",
+    "SCANNED_FORMS",
+    "SLOPED_FORMS",
     "Confound",
     "Diagnosis",
     "Driver",
@@ -36,15 +40,16 @@ __all__ = [
     "split_train_test",
 ]
 
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 
 FORMS = ("constant", "step", "drift", "step_drift")
 DRIVEN = "driven"
 """The form of a cause that follows a pose factor: value = estimate + per_unit (f - reference)."""
-_SCANNED = ("step", "step_drift")
-_DRIFTING = ("drift", "step_drift")
-_SLOPED = ("drift", "step_drift", DRIVEN)  # forms with a second block of k columns
+SCANNED_FORMS = ("step", "step_drift")
+"""Forms with an onset scanned over the sols."""
+DRIFTING_FORMS = ("drift", "step_drift")
+"""Forms with a rate per sol."""
+SLOPED_FORMS = ("drift", "step_drift", DRIVEN)
+"""Forms with a second block of k columns in the design matrix."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -82,9 +87,9 @@ class Term:
 
         ``drive`` (N,) is the standardised factor z of :class:`Driver` (driven form only).
         """
-        step, ramp = gate(sol, self.onset if self.form in _SCANNED else None, scale=scale)
+        step, ramp = gate(sol, self.onset if self.form in SCANNED_FORMS else None, scale=scale)
         cols = [jac * step[:, None, None]]
-        if self.form in _DRIFTING:
+        if self.form in DRIFTING_FORMS:
             cols.append(jac * ramp[:, None, None])
         elif self.form == DRIVEN:
             if drive is None:
@@ -192,12 +197,12 @@ class Finding:
             "onset_sol": self.onset_sol,
             "drift_per_sol": shaped(self.drift_per_sol),
             "driver": self.driver_dict(),
-            "test_mean_mm_after": _finite_or_none(self.test_mean_mm_after),
-            "gain": _finite_or_none(self.gain),
+            "test_mean_mm_after": finite_or_none(self.test_mean_mm_after),
+            "gain": finite_or_none(self.gain),
             "confounded_with": [c.to_dict() for c in self.confounded_with],
             "onset_sol_range": None if self.onset_range is None else list(self.onset_range),
             "drift_stderr": shaped(self.drift_stderr),
-            "p_value": _finite_or_none(self.p_value),
+            "p_value": finite_or_none(self.p_value),
         }
 
     def driver_dict(self) -> dict[str, Any] | None:
@@ -258,10 +263,6 @@ class Confound:
         return out
 
 
-def _finite_or_none(x: float) -> float | None:
-    return float(x) if math.isfinite(x) else None
-
-
 def held_out_summary(residual_m: npt.ArrayLike, *, spec_mm: float = 10.0) -> dict[str, float]:
     """Mean, median and share over ``spec_mm`` of 3D residual lengths (N, 3) metres, in mm."""
     r = np.asarray(residual_m, dtype=np.float64)
@@ -295,11 +296,11 @@ class Unexplained:
     def to_dict(self) -> dict[str, Any]:
         return {
             "significant": self.significant,
-            "p_value": _finite_or_none(self.p_value),
-            "test_rms_px": _finite_or_none(self.test_rms_px),
-            "noise_rms_px": _finite_or_none(self.noise_rms_px),
+            "p_value": finite_or_none(self.p_value),
+            "test_rms_px": finite_or_none(self.test_rms_px),
+            "noise_rms_px": finite_or_none(self.noise_rms_px),
             "strongest_factor": self.strongest_factor,
-            "correlation": _finite_or_none(self.correlation),
+            "correlation": finite_or_none(self.correlation),
             "noise_from": self.noise_from,
         }
 
@@ -391,11 +392,11 @@ class Diagnosis:
         return {
             "model_set": self.model_set,
             "baseline": {
-                k: _finite_or_none(v) if v is not None else None for k, v in self.baseline.items()
+                k: finite_or_none(v) if v is not None else None for k, v in self.baseline.items()
             },
             "findings": [f.to_dict() for f in self.findings],
             "held_out": {
-                name: {k: _finite_or_none(v) for k, v in summary.items()}
+                name: {k: finite_or_none(v) for k, v in summary.items()}
                 for name, summary in self.held_out.items()
             },
             "ok": self.ok,

@@ -2,28 +2,26 @@
 
 from __future__ import annotations
 
-import functools
-import json
 import math
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import replace
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
+from kvres_core._types import FloatArray
 from kvres_core.arm.kinematics import ArmModel, forward_kinematics
 from kvres_core.camera import CameraModel
-from kvres_core.detection.acceptance import AcceptanceRule, rule_from_dict
+from kvres_core.detection.acceptance import AcceptanceRule, default_rule
 from kvres_core.detection.detector import Detection, detect_fiducial
 from kvres_core.detection.fiducials import Fiducial
 from kvres_core.detection.metrics import DetectionMetrics, detection_metrics
 from kvres_core.detection.plate_normal import measure_plate_normal
 from kvres_core.detection.template import Template, build_template
-from kvres_core.errors import ConfigurationError, KVResError
+from kvres_core.errors import KVResError
 from kvres_core.geometry.orientation import normal_residual
 from kvres_core.geometry.residuals import DEFAULT_SPEC_MM, kinematic_vision_residual
 from kvres_core.geometry.stereo import triangulate
@@ -41,13 +39,9 @@ from kvres_core.pipeline._types import (
 )
 from kvres_core.transforms import apply_transform
 
-__all__ = ["DEFAULT_RULE_NAME", "ImageLoader", "default_rule", "load_image", "process_pose"]
+__all__ = ["ImageLoader", "load_image", "process_pose"]
 
-FloatArray = npt.NDArray[np.float64]
 ImageLoader = Callable[[Path], npt.NDArray[Any]]
-
-DEFAULT_RULE_NAME = "mbcp-v1"
-
 
 # --- inputs -----------------------------------------------------------------------------------
 
@@ -60,23 +54,6 @@ def load_image(path: Path) -> npt.NDArray[Any]:
     if Path(path).suffix.lower() in (".img", ".lbl"):
         return np.asarray(read_pds(path))
     return np.asarray(read_png(path))
-
-
-@functools.cache
-def _shipped_rule(name: str) -> AcceptanceRule:
-    files = resources.files("kvres_core") / "data" / "acceptance" / f"{name}.json"
-    try:
-        text = files.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigurationError(
-            f"acceptance rule {name!r} is not shipped (no data/acceptance/{name}.json)"
-        ) from None
-    return rule_from_dict(json.loads(text), source=f"{name}.json")
-
-
-def default_rule(name: str = DEFAULT_RULE_NAME) -> AcceptanceRule:
-    """The acceptance rule shipped as ``kvres_core/data/acceptance/NAME.json``."""
-    return _shipped_rule(name)
 
 
 # --- one pose ---------------------------------------------------------------------------------
@@ -268,52 +245,23 @@ def process_pose(
     kinematics = forward_kinematics(arm, pose.joint_angles[None, :], attitude_rad=_attitude(pose))
     T_rover_from_tool = np.asarray(kinematics.T_rover_from_tool[0], dtype=np.float64)
 
-    # Images are read only for the cameras that something must be detected in.
-    images: dict[Camera, npt.NDArray[Any] | None] = {"left": None, "right": None}
-    for camera in CAMERAS:
-        if all((camera, f.name) in measured for f in fiducials):
-            continue
-        image, reason = _load(pose, camera, image_loader)
-        if image is not None:
-            reason = _check_image(image, models[camera], camera)
-        if reason:
-            return _pose_failure(pose, model_set.name, reason, started)
-        images[camera] = image
-
+    images, reason = _read_images(pose, fiducials, measured, models, image_loader)
+    if reason:
+        return _pose_failure(pose, model_set.name, reason, started)
     results = []
     for fiducial in fiducials:
         centre = apply_transform(T_rover_from_tool, fiducial.xyz_m)
         normal = T_rover_from_tool[:3, :3] @ fiducial.unit_normal
-        per_camera: dict[Camera, CameraResult] = {}
-        for camera in CAMERAS:
-            model = models[camera]
-            if (camera, fiducial.name) in measured:
-                with np.errstate(invalid="ignore"):
-                    predicted = np.asarray(model.project(centre)[0], dtype=np.float64)
-                per_camera[camera] = _measured_camera(
-                    camera, predicted, measured[(camera, fiducial.name)]
-                )
-            else:
-                per_camera[camera] = _detect_camera(
-                    fiducial,
-                    T_rover_from_tool,
-                    camera,
-                    model,
-                    images[camera],
-                    pose.resolution,
-                    options,
-                )
+        per_camera = {
+            camera: _camera_result(
+                fiducial, T_rover_from_tool, centre, camera, models[camera], measured,
+                images[camera], pose.resolution, options,
+            )
+            for camera in CAMERAS
+        }  # fmt: skip
         results.append(
             _stereo(
-                fiducial,
-                per_camera,
-                models,
-                images,
-                centre,
-                normal,
-                acceptance,
-                options,
-                spec_mm,
+                fiducial, per_camera, models, images, centre, normal, acceptance, options, spec_mm
             )
         )
 
@@ -331,6 +279,46 @@ def process_pose(
         tuple(results),
         time.perf_counter() - started,
     )
+
+
+def _read_images(
+    pose: Pose,
+    fiducials: Sequence[Fiducial],
+    measured: Mapping[tuple[Camera, str], Measurement],
+    models: Mapping[Camera, CameraModel],
+    image_loader: ImageLoader,
+) -> tuple[dict[Camera, npt.NDArray[Any] | None], str]:
+    """The images of the cameras something must be detected in, or why one cannot be used."""
+    images: dict[Camera, npt.NDArray[Any] | None] = {"left": None, "right": None}
+    for camera in CAMERAS:
+        if all((camera, f.name) in measured for f in fiducials):
+            continue
+        image, reason = _load(pose, camera, image_loader)
+        if image is not None:
+            reason = _check_image(image, models[camera], camera)
+        if reason:
+            return images, reason
+        images[camera] = image
+    return images, ""
+
+
+def _camera_result(
+    fiducial: Fiducial,
+    T_rover_from_tool: FloatArray,
+    centre: FloatArray,
+    camera: Camera,
+    model: CameraModel,
+    measured: Mapping[tuple[Camera, str], Measurement],
+    image: npt.NDArray[Any] | None,
+    resolution: str,
+    options: DetectOptions,
+) -> CameraResult:
+    """One fiducial in one camera: measured by another tool, or detected."""
+    if (camera, fiducial.name) in measured:
+        with np.errstate(invalid="ignore"):
+            predicted = np.asarray(model.project(centre)[0], dtype=np.float64)
+        return _measured_camera(camera, predicted, measured[(camera, fiducial.name)])
+    return _detect_camera(fiducial, T_rover_from_tool, camera, model, image, resolution, options)
 
 
 def _stereo(

@@ -6,7 +6,7 @@ import csv
 import json
 import os
 import re
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from os import PathLike
 from pathlib import Path
@@ -15,6 +15,7 @@ from typing import Any, cast
 import numpy as np
 
 from kvres_core import _json_lines
+from kvres_core._checks import finite_or_none
 from kvres_core.arm.kinematics import ArmModel, arm_from_dict
 from kvres_core.camera import CameraModel, parse_model
 from kvres_core.detection.fiducials import Fiducial, fiducials_from_json
@@ -94,16 +95,21 @@ def _key_line(obj: object, key: str) -> int | None:
     return lines.get(key, getattr(obj, "line", None))
 
 
-def _read_meta(root: Path) -> tuple[DatasetMeta, tuple[Fiducial, ...]]:
-    file = "dataset.json"
+def _read_json(root: Path, file: str, expected: str) -> Any:
+    """The JSON document ``root / file`` (with its line numbers), or a DatasetError."""
     path = root / file
     if not path.is_file():
-        raise _fail(file, None, None, f"not found in {root}, expected the dataset's metadata")
+        raise _fail(file, None, None, f"not found in {root}, expected {expected}")
     try:
-        data = _json_lines.loads(_read_text(path, file))
+        return _json_lines.loads(_read_text(path, file))
     except json.JSONDecodeError as exc:
         message = f"is not valid JSON: {exc.msg} (column {exc.colno})"
         raise _fail(file, exc.lineno, None, message) from exc
+
+
+def _read_meta(root: Path) -> tuple[DatasetMeta, tuple[Fiducial, ...]]:
+    file = "dataset.json"
+    data = _read_json(root, file, "the dataset's metadata")
     if not isinstance(data, dict):
         raise _fail(file, 1, None, f"holds {type(data).__name__}, expected a JSON object")
 
@@ -183,14 +189,7 @@ def _line_of_field(tree: object, field_path: str) -> int | None:
 
 def _read_arm(root: Path) -> ArmModel:
     file = "arm.json"
-    path = root / file
-    if not path.is_file():
-        raise _fail(file, None, None, f"not found in {root}, expected the nominal arm model")
-    try:
-        data = _json_lines.loads(_read_text(path, file))
-    except json.JSONDecodeError as exc:
-        message = f"is not valid JSON: {exc.msg} (column {exc.colno})"
-        raise _fail(file, exc.lineno, None, message) from exc
+    data = _read_json(root, file, "the nominal arm model")
     try:
         return arm_from_dict(data, where=file)
     except KVResError as exc:
@@ -371,7 +370,7 @@ def _parse_float(text: str) -> float | None:
         value = float(text)
     except ValueError:
         return None
-    return value if np.isfinite(value) else None
+    return finite_or_none(value)
 
 
 def _read_measurements(
@@ -533,29 +532,7 @@ def _read_poses(
             bad.append(Problem(file, line, "pose_id", message))
         else:
             seen[pose_id] = line
-        sol_text = cells["sol"].strip()
-        sol = int(sol_text) if sol_text.isascii() and sol_text.isdigit() else None
-        if sol is None:
-            message = f"sol is {cells['sol']!r}, expected a non-negative integer"
-            bad.append(Problem(file, line, "sol", message))
-        resolution = cells["resolution"].strip()
-        if resolution not in ("full", "half"):
-            message = f"resolution is {cells['resolution']!r}, expected 'full' or 'half'"
-            bad.append(Problem(file, line, "resolution", message))
-        angles = [_parse_float(cells[j]) for j in joints]
-        for j, value in zip(joints, angles, strict=True):
-            if value is None:
-                message = f"{j} is {cells[j]!r}, expected a number in radians"
-                bad.append(Problem(file, line, j, message))
-        optional: dict[str, Any] = {}
-        for column in OPTIONAL_FLOAT_COLUMNS:
-            text = cells.get(column, "").strip()
-            optional[column] = _parse_float(text) if text else None
-            if text and optional[column] is None:
-                message = f"{column} is {cells[column]!r}, expected {FLOAT_WHAT[column]}"
-                bad.append(Problem(file, line, column, message))
-        for column in OPTIONAL_TEXT_COLUMNS:
-            optional[column] = cells.get(column, "").strip() or None
+        sol, resolution, angles, optional = _pose_fields(file, line, cells, joints, bad)
         images: dict[str, Path | None] = {}
         survives = True
         for column in ("left_image", "right_image"):
@@ -586,6 +563,36 @@ def _read_poses(
             )
         )
     return poses, mentioned, problems
+
+
+def _pose_fields(
+    file: str, line: int, cells: Mapping[str, str], joints: Sequence[str], bad: list[Problem]
+) -> tuple[int | None, str, list[float | None], dict[str, Any]]:
+    """A row's sol, resolution, joint angles and optional columns; their problems to ``bad``."""
+    sol_text = cells["sol"].strip()
+    sol = int(sol_text) if sol_text.isascii() and sol_text.isdigit() else None
+    if sol is None:
+        message = f"sol is {cells['sol']!r}, expected a non-negative integer"
+        bad.append(Problem(file, line, "sol", message))
+    resolution = cells["resolution"].strip()
+    if resolution not in ("full", "half"):
+        message = f"resolution is {cells['resolution']!r}, expected 'full' or 'half'"
+        bad.append(Problem(file, line, "resolution", message))
+    angles = [_parse_float(cells[j]) for j in joints]
+    for j, value in zip(joints, angles, strict=True):
+        if value is None:
+            message = f"{j} is {cells[j]!r}, expected a number in radians"
+            bad.append(Problem(file, line, j, message))
+    optional: dict[str, Any] = {}
+    for column in OPTIONAL_FLOAT_COLUMNS:
+        text = cells.get(column, "").strip()
+        optional[column] = _parse_float(text) if text else None
+        if text and optional[column] is None:
+            message = f"{column} is {cells[column]!r}, expected {FLOAT_WHAT[column]}"
+            bad.append(Problem(file, line, column, message))
+    for column in OPTIONAL_TEXT_COLUMNS:
+        optional[column] = cells.get(column, "").strip() or None
+    return sol, resolution, angles, optional
 
 
 def _unknown_files(root: Path, model_sets: Iterable[str]) -> list[Path]:
