@@ -83,7 +83,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         log.info("the data folder already has datasets: serving them as they are")
     else:
         start_follow_up(settings, seeded)
-        log.info("queued the simulation; ingest, detect and refit jobs follow (see the dashboard)")
+        log.info("the demo's jobs go on (simulate, ingest, detect, refit: see the dashboard)")
     url = f"http://{args.host}:{args.port}/"
     accounts = ", ".join(f"{u} / {p} ({r})" for u, p, r in DEMO_ACCOUNTS)
     sys.stdout.write(f"KVRes demo at {url}\nlog in as {accounts}\n")

@@ -2,16 +2,18 @@
 
 The story of the seed paper, told by the demo's data: each rover's mission spans sols 0-900,
 at half resolution before sol 160, with the right hazcam shifted after landing (which the
-``atlo`` models do not know, so some residuals exceed the 10 mm spec) and glints and shadows
+``atlo`` models do not know) and a shoulder joint that slips late in the mission
+(:data:`DEMO_EFFECTS`), so that some residuals exceed the 10 mm spec, and glints and shadows
 that fool the detector now and then (false positives worth triaging). Two refits follow:
 ``hips`` from the training sol's accepted detections only, ``hips2`` from every sol below 600.
 The trend and compare pages then show ATLO worst, HIPS better and HIPS2 best on the sols
-neither was fitted on.
+neither was fitted on; the diagnosis of ``atlo`` names the camera shift and the joint's slip.
 
 When the data folder holds no dataset, :func:`seed_demo` adds the demo accounts and queues a
 ``simulate`` job (both missions rendered in the job runner's pool, progress on the dashboard);
-:func:`follow_up` then queues, as each step finishes, the ingest, detect and refit jobs. A
-second start finds the datasets and serves them as they are.
+:func:`follow_up` then queues, as each step finishes, the ingest, detect, refit and diagnose
+jobs. A later start finds the demo's simulate job and :func:`follow_up` finishes whatever is
+missing (a restart at any step); once everything is done it queues nothing.
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ from app.services.users import create_user, get_user_by_name
 
 __all__ = [
     "DEMO_ACCOUNTS",
+    "DEMO_EFFECTS",
     "DEMO_POSES",
     "DEMO_REFITS",
     "DEMO_RIGS",
@@ -59,6 +62,13 @@ DEMO_REFITS: tuple[tuple[str, dict[str, Any]], ...] = (
     ("hips2", {"sol_max": 599}),
 )
 """(name, data window) of the refits of ``atlo`` the demo queues once ``atlo`` is detected."""
+DEMO_EFFECTS: dict[str, tuple[str, ...]] = {
+    "mera": ("joint_offset:joint=2,offset_rad=0.025,onset_sol=620",),
+    "merb": ("joint_offset:joint=1,offset_rad=0.022,onset_sol=700",),
+}
+"""Hidden effects besides the landing shift, per rover: a shoulder encoder that slips late in
+the mission, after both refits' data (so no camera refit absorbs it). Its poses exceed the
+10 mm spec with every model set, and the diagnosis of ``atlo`` names it with its onset."""
 DEMO_ACCOUNTS: tuple[tuple[str, str, str], ...] = (
     ("demo", "kvres-demo", "reviewer"),
     ("admin", "kvres-admin", "admin"),
@@ -85,11 +95,22 @@ class DemoJobs:
     ingest: list[int] = field(default_factory=list)
     detect: list[int] = field(default_factory=list)
     refit: list[int] = field(default_factory=list)
+    diagnose: list[int] = field(default_factory=list)
 
 
-def _has_datasets(sessions: sessionmaker[Session]) -> bool:
-    with session_scope(sessions) as session:
-        return bool(session.scalar(select(func.count(Dataset.id))))
+def _demo_simulate_job(session: Session) -> Job | None:
+    """The latest simulate job :func:`seed_demo` queued (also one of an older data folder, told
+    by its ``<rig>-demo-seed<N>`` folders), unless it failed or was cancelled."""
+    for job in session.scalars(
+        select(Job).where(Job.kind == "simulate").order_by(Job.id.desc())
+    ):
+        folders = [str(m.get("folder", "")) for m in job.params.get("missions", [])]
+        is_demo = job.params.get("demo") or (
+            folders and all("-demo-seed" in Path(f).name for f in folders)
+        )
+        if is_demo:
+            return None if job.status in ("failed", "cancelled") else job
+    return None
 
 
 def _add_accounts(sessions: sessionmaker[Session]) -> None:
@@ -107,9 +128,11 @@ def seed_demo(
     rigs: Sequence[str] = DEMO_RIGS,
     nuisance_scale: float = 1.5,
 ) -> DemoSeed | None:
-    """Queue the simulation of an empty data folder's missions; None when it has datasets.
+    """Queue the simulation of an empty data folder's missions, or find the one queued before.
 
-    The demo accounts are added in either case (when missing).
+    Returns the demo's simulate job (new, or of an earlier start: :func:`follow_up` then
+    finishes whatever that start left undone); None when the folder holds datasets that no
+    demo simulated. The demo accounts are added in either case (when missing).
     """
     url = settings.resolved_database_url
     upgrade_database(url)
@@ -117,12 +140,23 @@ def seed_demo(
     try:
         sessions = make_session_factory(engine)
         _add_accounts(sessions)
-        if _has_datasets(sessions):
-            return None
+        with session_scope(sessions) as session:
+            earlier = _demo_simulate_job(session)
+            if earlier is not None:
+                folders = tuple(Path(m["folder"]) for m in earlier.params["missions"])
+                return DemoSeed(folders, earlier.id)
+            if session.scalar(select(func.count(Dataset.id))):
+                return None
         root = (settings.data_dir / "datasets").resolve()
         folders = tuple(root / f"{rig}-demo-seed{seed + i}" for i, rig in enumerate(rigs))
         missions = [
-            {"rig": rig, "folder": str(folder), "n_poses": n_poses, "seed": seed + i}
+            {
+                "rig": rig,
+                "folder": str(folder),
+                "n_poses": n_poses,
+                "seed": seed + i,
+                "effects": list(DEMO_EFFECTS.get(rig, ())),
+            }
             for i, (rig, folder) in enumerate(zip(rigs, folders, strict=True))
         ]
         with session_scope(sessions) as session:
@@ -130,7 +164,7 @@ def seed_demo(
             job = create_job(
                 session=session,
                 kind="simulate",
-                params={"missions": missions, "nuisance_scale": nuisance_scale},
+                params={"missions": missions, "nuisance_scale": nuisance_scale, "demo": True},
                 user=admin,
                 kinds=list(JOB_KINDS),
             )
@@ -167,6 +201,25 @@ class _Waiter:
         return results
 
 
+def _earlier_job(session: Session, kind: str, **params: Any) -> Job | None:
+    """A job of ``kind`` with these params queued before (by an earlier start), unless it
+    failed or was cancelled: a restarted demo waits for it instead of queueing it again."""
+    for job in session.scalars(select(Job).where(Job.kind == kind).order_by(Job.id)):
+        same = all(job.params.get(k) == v for k, v in params.items())
+        if same and job.status not in ("failed", "cancelled"):
+            return job
+    return None
+
+
+def _ensure_job(session: Session, kind: str, params: dict[str, Any], user: Any = None) -> int:
+    earlier = _earlier_job(session, kind, **params)
+    if earlier is not None:
+        return earlier.id
+    job = create_job(session=session, kind=kind, params=params, user=user, kinds=list(JOB_KINDS))
+    session.flush()
+    return job.id
+
+
 def _queue_detects(
     sessions: sessionmaker[Session], ingested: Sequence[dict[str, Any]]
 ) -> list[int]:
@@ -174,15 +227,23 @@ def _queue_detects(
     with session_scope(sessions) as session:
         for result in ingested:
             for model_set in result.get("model_sets", []):
-                job = create_job(
-                    session=session,
-                    kind="detect",
-                    params={"dataset_id": result["dataset_id"], "model_set_id": model_set["id"]},
-                    user=None,
-                    kinds=list(JOB_KINDS),
-                )
-                session.flush()
-                ids.append(job.id)
+                params = {"dataset_id": result["dataset_id"], "model_set_id": model_set["id"]}
+                ids.append(_ensure_job(session, "detect", params))
+    return ids
+
+
+def _queue_diagnoses(
+    sessions: sessionmaker[Session], ingested: Sequence[dict[str, Any]]
+) -> list[int]:
+    """A diagnosis of each dataset with ``atlo``: it names what the ``atlo`` models miss."""
+    ids: list[int] = []
+    with session_scope(sessions) as session:
+        admin = get_user_by_name(session=session, username=DEMO_ACCOUNTS[1][0])
+        for result in ingested:
+            atlo = next((m for m in result.get("model_sets", []) if m["name"] == "atlo"), None)
+            if atlo is not None:
+                params = {"dataset_id": result["dataset_id"], "model_set_id": atlo["id"]}
+                ids.append(_ensure_job(session, "diagnose", params, admin))
     return ids
 
 
@@ -201,6 +262,12 @@ def _queue_refits(
             if dataset is None or model_set is None:
                 continue
             for name, window in DEMO_REFITS:
+                earlier = _earlier_job(
+                    session, "refit", dataset_id=dataset.id, model_set_id=model_set.id, name=name
+                )
+                if earlier is not None:
+                    ids.append(earlier.id)
+                    continue
                 params: dict[str, Any] = {
                     "subset": subset,
                     "weights": "unity",
@@ -225,6 +292,7 @@ def _queue_refits(
                 except AppError as exc:
                     log.warning("demo: no %s refit of %s: %s", name, dataset.name, exc.detail)
                     continue
+                session.flush()
                 ids.append(job.id)
     return ids
 
@@ -238,10 +306,13 @@ def follow_up(
     timeout_s: float = 3600.0,
 ) -> DemoJobs:
     """Wait for each step of the demo and queue the next: ingest, detect, the demo reviewers'
-    verdicts (:func:`app.demo_curation.seed_demo_verdicts`), refit.
+    verdicts (:func:`app.demo_curation.seed_demo_verdicts`), the refits, the diagnosis with
+    ``atlo``.
 
-    A refit's own detect job is queued by the refit (:func:`app.services.refit.store_refit`);
-    its id is in ``detect`` too.
+    Every step can be resumed: a job an earlier start queued (and the runner resumed) is waited
+    for, not queued again, and verdicts are seeded once, so a restart at any point finishes
+    what is missing. A refit's own detect job is queued by the refit
+    (:func:`app.services.refit.store_refit`); its id is in ``detect`` too.
     """
     engine = make_engine(settings.resolved_database_url)
     jobs = DemoJobs()
@@ -255,8 +326,10 @@ def follow_up(
         waiter.wait(jobs.detect)
         seed_demo_verdicts(settings, jobs.detect, poll_s=poll_s, timeout_s=timeout_s)
         jobs.refit = _queue_refits(sessions, ingested, subset)
+        jobs.diagnose = _queue_diagnoses(sessions, ingested)
         refitted = waiter.wait(jobs.refit)
         jobs.detect += [int(r["detect_job_id"]) for r in refitted.values() if "detect_job_id" in r]
+        waiter.wait(jobs.detect + jobs.diagnose)
     finally:
         engine.dispose()
     return jobs

@@ -240,6 +240,18 @@ class ReviewOut(_Orm):
     )
 
 
+class UndoableVerdictOut(BaseModel):
+    """One of your verdicts that an undo can still take back, and its pose."""
+
+    detection_id: int
+    version: int = Field(description="the version an undo of this verdict names")
+    verdict: str
+    comment: str
+    updated_at: UtcDatetime
+    sol: int
+    pose_key: str
+
+
 class ReviewEventOut(_Orm):
     id: int
     review_id: int

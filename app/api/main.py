@@ -45,3 +45,4 @@ for module in (
     diagnosis,
 ):
     api_router.include_router(module.router)
+api_router.include_router(reviews.mine_router)

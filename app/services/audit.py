@@ -20,6 +20,7 @@ __all__ = ["AUDIT_ACTIONS", "AuditLocked", "audit_history", "record_event", "see
 AUDIT_ACTIONS = (
     "review",
     "withdraw",
+    "undo",
     "carry_over",
     "adjudicate",
     "reopen",
@@ -28,7 +29,9 @@ AUDIT_ACTIONS = (
     "refit",
     "role",
 )
-_VERDICT_ACTIONS = frozenset({"review", "withdraw", "carry_over", "adjudicate", "reopen"})
+_VERDICT_ACTIONS = frozenset(
+    {"review", "withdraw", "undo", "carry_over", "adjudicate", "reopen"}
+)
 
 
 class AuditLocked(RuntimeError):

@@ -11,6 +11,7 @@ verdict reopens a standing adjudication; the detection's consensus is recomputed
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Literal
 
 from sqlalchemy import select
@@ -18,7 +19,16 @@ from sqlalchemy.orm import Session
 
 from app.core.db import upsert
 from app.core.errors import AppError
-from app.models import Detection, Pose, Review, ReviewEvent, ReviewWithdrawal, User, utcnow
+from app.models import (
+    AuditEvent,
+    Detection,
+    Pose,
+    Review,
+    ReviewEvent,
+    ReviewWithdrawal,
+    User,
+    utcnow,
+)
 from app.services.adjudication import reopen_adjudication
 from app.services.audit import record_event, sees_all
 from app.services.consensus import recompute_consensus
@@ -30,6 +40,7 @@ __all__ = [
     "review_history",
     "reviews_of",
     "undo_review",
+    "undoable_verdicts",
     "visible_reviews",
     "withdrawals_of",
 ]
@@ -157,13 +168,72 @@ def undo_review(
         raise AppError(
             "not_found", what=f"version {version - 1} of the review of detection", id=detection.id
         )
-    return review_detection(
+    restored = review_detection(
         session=session,
         detection=detection,
         user=user,
         verdict=before.verdict,
         comment=before.comment,
     )
+    record_event(
+        session=session,
+        user=user,
+        action="undo",
+        dataset_id=session.scalar(select(Pose.dataset_id).where(Pose.id == detection.pose_id)),
+        detection_id=detection.id,
+        detail={"undid_version": version, "version": restored.version},
+    )
+    return restored
+
+
+@dataclass(frozen=True)
+class UndoableVerdict:
+    """One of a reviewer's verdicts that :func:`undo_review` can still undo, and its pose."""
+
+    review: Review
+    sol: int
+    pose_key: str
+
+
+def undoable_verdicts(*, session: Session, user: User, limit: int = 20) -> list[UndoableVerdict]:
+    """``user``'s last verdicts, newest first, that an undo can take back (what Ctrl+Z goes
+    back through, across page loads and sessions).
+
+    A verdict is one while it is the current version of the reviewer's review: a later change
+    replaces it, an undo takes it off (the version an undo made is not itself a verdict to
+    undo: the audit history marks it), and a carried-over verdict was never given here.
+    """
+    out: list[UndoableVerdict] = []
+    chunk, offset = max(limit, 50), 0
+    while len(out) < limit:
+        rows = session.execute(
+            select(Review, Pose.sol, Pose.pose_key)
+            .join(Detection, Detection.id == Review.detection_id)
+            .join(Pose, Pose.id == Detection.pose_id)
+            .where(Review.user_id == user.id, Review.carried_from_detection_id.is_(None))
+            .order_by(Review.updated_at.desc(), Review.id.desc())
+            .offset(offset)
+            .limit(chunk)
+        ).all()
+        if not rows:
+            break
+        offset += chunk
+        undos = {
+            (e.detection_id, int(e.detail.get("version", 0)))
+            for e in session.scalars(
+                select(AuditEvent).where(
+                    AuditEvent.action == "undo",
+                    AuditEvent.user_id == user.id,
+                    AuditEvent.detection_id.in_([r.detection_id for r, _, _ in rows]),
+                )
+            )
+        }
+        out += [
+            UndoableVerdict(review, int(sol), str(key))
+            for review, sol, key in rows
+            if (review.detection_id, review.version) not in undos
+        ]
+    return out[:limit]
 
 
 def reviews_of(*, session: Session, detection: Detection) -> list[Review]:

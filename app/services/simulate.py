@@ -1,7 +1,8 @@
 """The ``simulate`` job: render simulated missions (:func:`kvres_core.sim.simulate`) into
 dataset folders, one item per mission, and queue an ingest job for each folder it finished.
 
-Params: ``{"missions": [{"rig", "folder", "n_poses", "seed"}, ...], "nuisance_scale": 1.0}``;
+Params: ``{"missions": [{"rig", "folder", "n_poses", "seed", "effects"}, ...],
+"nuisance_scale": 1.0}`` (``effects``: optional, written as for ``kvres simulate --effect``);
 result: ``{"ingest_jobs": {folder: job id}}``. A restarted job renders only the missions whose
 ingest job it has not queued yet.
 """
@@ -52,6 +53,7 @@ def render_mission(item: dict[str, Any]) -> dict[str, Any]:
         out_dir=item["folder"],
         n_poses=int(item["n_poses"]),
         rig=item["rig"],
+        effects=tuple(item.get("effects", ())),
         nuisances=NuisanceRates().scaled(float(item["nuisance_scale"])),
     )
     return {"folder": str(result.path), "seconds": time.perf_counter() - started}

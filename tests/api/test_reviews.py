@@ -171,3 +171,33 @@ def test_undo_a_first_review_withdraws_it(client: TestClient) -> None:
         ("unsure", "withdrawn"),
         ("found", "verdict"),
     ]
+
+
+def test_undoable_verdicts_are_the_last_ones_not_yet_undone_newest_first(
+    client: TestClient,
+) -> None:
+    rows = add_detection_rows(client, poses=4)
+    make_user(client, "rev")
+    make_user(client, "other")
+    a, b, c, d = rows["detection_ids"]
+    login(client, "other")
+    _review(client, d, "found")
+    client.post("/api/v1/logout")
+    login(client, "rev")
+    _review(client, a, "found")
+    _review(client, b, "not_found", "glint")
+    changed = _review(client, b, "unsure")
+    last = _review(client, c, "found")
+    url = "/api/v1/reviews/mine/undoable"
+    listed = client.get(url).json()
+    assert [(v["detection_id"], v["version"], v["verdict"]) for v in listed] == [
+        (c, 1, "found"),
+        (b, 2, "unsure"),
+        (a, 1, "found"),
+    ]
+    # undoing goes back through them: an undone verdict, and the version its undo made, drop out
+    client.post(f"/api/v1/detections/{c}/reviews/undo", json={"version": last["version"]})
+    client.post(f"/api/v1/detections/{b}/reviews/undo", json={"version": changed["version"]})
+    assert [v["detection_id"] for v in client.get(url).json()] == [a]
+    assert [v["detection_id"] for v in client.get(url, params={"limit": 1}).json()] == [a]
+    assert client.get(url, params={"limit": 0}).status_code == 422

@@ -2,20 +2,44 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, status
+from typing import Annotated
+
+from fastapi import APIRouter, Query, status
 
 from app.api.deps import CurrentUser, DetectionDep, SessionDep
-from app.schemas import ReviewEventOut, ReviewIn, ReviewOut, ReviewUndoIn
+from app.schemas import ReviewEventOut, ReviewIn, ReviewOut, ReviewUndoIn, UndoableVerdictOut
 from app.services.detections import review_out
 from app.services.reviews import (
     review_detection,
     review_history,
     undo_review,
+    undoable_verdicts,
     visible_reviews,
     withdrawals_of,
 )
 
 router = APIRouter(prefix="/detections/{detection_id}/reviews", tags=["reviews"])
+mine_router = APIRouter(prefix="/reviews", tags=["reviews"])
+
+
+@mine_router.get("/mine/undoable")
+def read_my_undoable(
+    session: SessionDep, user: CurrentUser, limit: Annotated[int, Query(ge=1, le=200)] = 20
+) -> list[UndoableVerdictOut]:
+    """Your last verdicts that an undo can still take back, newest first: the review page's
+    undo goes back through them after a reload."""
+    return [
+        UndoableVerdictOut(
+            detection_id=v.review.detection_id,
+            version=v.review.version,
+            verdict=v.review.verdict,
+            comment=v.review.comment,
+            updated_at=v.review.updated_at,
+            sol=v.sol,
+            pose_key=v.pose_key,
+        )
+        for v in undoable_verdicts(session=session, user=user, limit=limit)
+    ]
 
 
 @router.post("", status_code=status.HTTP_201_CREATED)
