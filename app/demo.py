@@ -101,9 +101,7 @@ class DemoJobs:
 def _demo_simulate_job(session: Session) -> Job | None:
     """The latest simulate job :func:`seed_demo` queued (also one of an older data folder, told
     by its ``<rig>-demo-seed<N>`` folders), unless it failed or was cancelled."""
-    for job in session.scalars(
-        select(Job).where(Job.kind == "simulate").order_by(Job.id.desc())
-    ):
+    for job in session.scalars(select(Job).where(Job.kind == "simulate").order_by(Job.id.desc())):
         folders = [str(m.get("folder", "")) for m in job.params.get("missions", [])]
         is_demo = job.params.get("demo") or (
             folders and all("-demo-seed" in Path(f).name for f in folders)

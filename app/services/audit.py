@@ -29,9 +29,7 @@ AUDIT_ACTIONS = (
     "refit",
     "role",
 )
-_VERDICT_ACTIONS = frozenset(
-    {"review", "withdraw", "undo", "carry_over", "adjudicate", "reopen"}
-)
+_VERDICT_ACTIONS = frozenset({"review", "withdraw", "undo", "carry_over", "adjudicate", "reopen"})
 
 
 class AuditLocked(RuntimeError):

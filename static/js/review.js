@@ -24,7 +24,7 @@
   const me = ($("username") || {}).textContent || "";
   const state = {
     filters: {}, total: 0, rows: [], more: null, saving: new Set(), index: -1, shown: null, seq: 0,
-    cache: new Map(), undo: [], view: { z: 1, cx: 0, cy: 0 }, size: [1024, 1024], overlays: true,
+    cache: new Map(), undo: [], recent: -1, view: { z: 1, cx: 0, cy: 0 }, size: [1024, 1024], overlays: true,
   };
   /* Drawers of the overlay layer, each (layer, overlay, detection, side); another may be added. */
   const overlayDrawers = [drawTemplates];
@@ -521,10 +521,25 @@
   async function goTo(i) {
     if (i < 0 || i >= state.total) { toast(i < 0 ? "start of the queue" : "end of the queue"); return; }
     const row = await ensureRow(i);
+    state.recent = -1;
     if (row) await open(row.id, i);
   }
 
+  // Before the queue's first pose K goes back through your own verdicts, newest first (those
+  // of earlier page loads too, kept by the server); J comes forward again, then to the queue.
+  function stepThroughVerdicts(delta) {
+    const mine = [...state.undo].reverse();
+    const to = state.recent - delta;
+    if (delta > 0 && state.recent < 0) return false;
+    if (to < 0) { state.recent = -1; goTo(0); return true; }
+    if (to >= mine.length) { toast(mine.length ? "the oldest of your verdicts that can be undone" : "start of the queue"); return true; }
+    state.recent = to;
+    open(mine[to].id, -1, { context: `your verdicts (${to + 1} of ${mine.length}, newest first)` });
+    return true;
+  }
+
   function step(delta) {
+    if ((state.recent >= 0 || (delta < 0 && state.index <= 0)) && stepThroughVerdicts(delta)) return;
     if (state.index < 0) {
       if (delta > 0 && state.total) return goTo(0);
       toast("this pose is not in the queue: J opens the queue's first pose");
@@ -546,7 +561,10 @@
     state.saving.add(saved);
     saved.finally(() => state.saving.delete(saved)).catch(() => {});
     const entry = { id: d.id, index, value, label: `sol ${d.sol} ${d.pose_key}`, saved };
+    // an older verdict of this detection can no longer be undone: this one replaces it
+    state.undo = state.undo.filter((x) => x.id !== d.id);
     state.undo.push(entry);
+    state.recent = -1;
     forget(d.id);
     if (index >= 0 && state.rows[index]) state.rows[index] = { ...state.rows[index], my_verdict: value, judgedHere: true };
     renderQueue();
@@ -574,7 +592,25 @@
     }
     forget(last.id);
     toast(`undone: ${last.value.replace("_", " ")} on ${last.label}`);
-    await open(last.id, last.index);
+    state.recent = -1;
+    let index = last.index;
+    if (index === null) { // a verdict of an earlier page load: where is it in this queue?
+      index = (await api("/detections/position" + query({ ...state.filters, detection_id: last.id }))).index;
+      if (index >= 0) await ensureRow(index);
+    }
+    await open(last.id, index);
+  }
+
+  // The server keeps every verdict: the undo stack starts with your verdicts of earlier page
+  // loads that can still be undone (oldest at the bottom), so Ctrl+Z survives a reload.
+  async function loadUndoable() {
+    const earlier = await api("/reviews/mine/undoable?limit=50");
+    const here = new Set(state.undo.map((x) => x.id));
+    const old = earlier.filter((v) => !here.has(v.detection_id)).reverse().map((v) => ({
+      id: v.detection_id, index: null, value: v.verdict, label: `sol ${v.sol} ${v.pose_key}`,
+      saved: Promise.resolve({ version: v.version }),
+    }));
+    state.undo = [...old, ...state.undo];
   }
 
   for (const b of document.querySelectorAll("button.verdict")) b.onclick = () => verdict(b.dataset.verdict);
@@ -667,6 +703,7 @@
     return open(wanted, position.index, { context: from });
   }
 
+  loadUndoable().catch((error) => KV.showError(error));
   start().catch((error) => {
     KV.showError(error);
     if (!state.shown) clearViewer("The queue could not be loaded", error.message);

@@ -18,7 +18,7 @@ from tests.factories import login, wait_for_job
 
 
 def _counts(settings: Settings) -> tuple[dict[str, int], int]:
-    """(jobs by kind, reviews) in the demo's database."""
+    """(jobs by kind, reviews given, not carried over) in the demo's database."""
     engine = make_engine(settings.resolved_database_url)
     try:
         with make_session_factory(engine)() as session:
@@ -26,7 +26,10 @@ def _counts(settings: Settings) -> tuple[dict[str, int], int]:
                 session.execute(select(Job.kind, func.count(Job.id)).group_by(Job.kind)).all()
             )
             return {str(k): int(n) for k, n in kinds.items()}, int(
-                session.scalar(select(func.count(Review.id))) or 0
+                session.scalar(
+                    select(func.count(Review.id)).where(Review.carried_from_detection_id.is_(None))
+                )
+                or 0
             )
     finally:
         engine.dispose()

@@ -216,6 +216,54 @@ def test_undo_by_key_and_by_toast_and_a_changed_verdict_keeps_the_comment(
     assert reviewer.name in page.inner_text("#history")
 
 
+def _toast_says(page: Any, text: str) -> None:
+    page.wait_for_function(
+        "(t) => document.getElementById('toast').textContent.includes(t)", arg=text
+    )
+
+
+def test_undo_and_k_go_back_through_verdicts_of_earlier_page_loads(
+    page: Any, live_server: LiveServer, reviewer: Reviewer
+) -> None:
+    ids = _all_ids(reviewer)
+    for detection_id, verdict in ((ids[0], "found"), (ids[1], "not_found")):  # another session
+        url = f"{live_server.url}/api/v1/detections/{detection_id}/reviews"
+        assert reviewer.client.post(url, json={"verdict": verdict}).status_code == 201
+    _open_all(page, live_server, reviewer)
+    assert _shown(page) == ids[0]
+
+    # K before the queue's first pose: your verdicts, newest first; J comes back to the queue
+    for key, want, note in (("k", 1, "1 of 2"), ("k", 0, "2 of 2"), ("j", 1, "1 of 2")):
+        page.keyboard.press(key)
+        _wait_shown(page, ids[want])
+        assert f"your verdicts ({note}, newest first)" in page.inner_text("#pose-context")
+    page.keyboard.press("j")
+    _wait_shown(page, ids[0])
+    assert page.inner_text("#queue-position") == f"1 of {len(ids)}"
+
+    page.keyboard.press("u")  # a change of the first verdict, then the page is reloaded
+    _wait_shown(page, ids[1])
+    _toast_says(page, "unsure")
+    page.reload()
+    page.wait_for_selector("#viewer[data-state='ready']")
+    page.keyboard.press("Control+z")  # the change made before the reload
+    _wait_shown(page, ids[0])
+    _toast_says(page, "undone: unsure")
+    assert [(r["verdict"], r["version"]) for r in reviewer.my_reviews(ids[0])] == [("found", 3)]
+    page.keyboard.press("Control+z")  # the verdict given in another session
+    _wait_shown(page, ids[1])
+    _toast_says(page, "undone: not found")
+    assert reviewer.my_reviews(ids[1]) == []
+    page.keyboard.press("Control+z")
+    _toast_says(page, "nothing to undo")
+
+    page.reload()  # the server agrees: what was undone is not offered again
+    page.wait_for_selector("#viewer[data-state='ready']")
+    page.keyboard.press("Control+z")
+    _toast_says(page, "nothing to undo")
+    assert [(r["verdict"], r["version"]) for r in reviewer.my_reviews(ids[0])] == [("found", 3)]
+
+
 def test_zoom_and_pan_keep_both_cameras_on_the_same_fiducial_offset(
     page: Any, live_server: LiveServer, reviewer: Reviewer
 ) -> None:
