@@ -112,7 +112,7 @@ def seed_demo_verdicts(
     settings: Settings,
     detect_job_ids: Sequence[int],
     *,
-    shared: int = 18,
+    shared: int = 8,
     disputes: int = 3,
     seed: int = 2004,
     poll_s: float = 0.5,
