@@ -35,6 +35,7 @@ from app.services.consensus import recompute_consensus
 
 __all__ = [
     "VERDICTS",
+    "UndoableVerdict",
     "Verdict",
     "review_detection",
     "review_history",
