@@ -258,6 +258,18 @@ class ReviewUndoOut(RootModel[ReviewOut | None]):
     """The user's review as it was before the undone change (null: there was none)."""
 
 
+class UndoableVerdictOut(BaseModel):
+    """One of your verdicts that an undo can still take back, and its pose."""
+
+    detection_id: int
+    version: int = Field(description="the version an undo of this verdict names")
+    verdict: str
+    comment: str
+    updated_at: UtcDatetime
+    sol: int
+    pose_key: str
+
+
 class ReviewEventOut(_Orm):
     id: int
     review_id: int

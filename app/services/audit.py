@@ -27,6 +27,7 @@ __all__ = [
 AUDIT_ACTIONS = (
     "review",
     "withdraw",
+    "undo",
     "carry_over",
     "adjudicate",
     "reopen",
@@ -35,7 +36,7 @@ AUDIT_ACTIONS = (
     "refit",
     "role",
 )
-_VERDICT_ACTIONS = frozenset({"review", "withdraw", "carry_over", "adjudicate", "reopen"})
+_VERDICT_ACTIONS = frozenset({"review", "withdraw", "undo", "carry_over", "adjudicate", "reopen"})
 
 
 class AuditLocked(RuntimeError):
