@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Literal, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from app.core.errors import AppError
 from app.models import Job
@@ -77,11 +77,29 @@ class SimulateMission(BaseModel):
     folder: str = Field(min_length=1)
     n_poses: int = Field(ge=1)
     seed: int
+    effects: list[str] = Field(
+        default_factory=list,
+        description="hidden effects, written as for `kvres simulate --effect`",
+    )
+
+    @field_validator("effects")
+    @classmethod
+    def _effects_parse(cls, effects: list[str]) -> list[str]:
+        from kvres_core.errors import ConfigurationError
+        from kvres_core.sim import parse_effect
+
+        for text in effects:
+            try:
+                parse_effect(text)
+            except ConfigurationError as exc:
+                raise ValueError(str(exc)) from None
+        return effects
 
 
 class SimulateParams(JobParams):
     missions: list[SimulateMission] = Field(min_length=1)
     nuisance_scale: float = Field(1.0, ge=0.0, description="scale of the nuisance rates")
+    demo: bool = Field(False, description="queued by `kvres demo` (a restart of it finds it)")
 
 
 #: The parameters of each job kind of this version.

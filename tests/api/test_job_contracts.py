@@ -83,6 +83,15 @@ def test_every_job_kind_has_parameter_and_result_models() -> None:
             {"missions": [{"rig": "mer1", "folder": "f", "n_poses": 0, "seed": 1}]},
             "simulate job parameter missions.0.n_poses: Input should be greater than or equal to 1",
         ),
+        (
+            "simulate",
+            {
+                "missions": [
+                    {"rig": "mera", "folder": "f", "n_poses": 4, "seed": 1, "effects": ["warp:x=1"]}
+                ]
+            },
+            "simulate job parameter missions.0.effects: Value error, effect 'warp:x=1':",
+        ),
     ],
 )
 def test_create_job_with_bad_params_names_the_field(
@@ -90,11 +99,8 @@ def test_create_job_with_bad_params_names_the_field(
 ) -> None:
     with pytest.raises(AppError) as caught:
         _create(sessions, kind, params)
-    assert (caught.value.status, caught.value.code, caught.value.detail) == (
-        422,
-        "bad_job_params",
-        detail,
-    )
+    assert (caught.value.status, caught.value.code) == (422, "bad_job_params")
+    assert caught.value.detail.startswith(detail)
 
 
 def test_create_job_stores_the_keys_given(sessions: sessionmaker[Session]) -> None:
