@@ -241,8 +241,12 @@ def log_in(page: Any, server: LiveServer, username: str, *, next_path: str = "/"
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     """Browser tests wait on a real server, browser and job runner: on a loaded 2-core machine
-    a wait can run out. Each gets two more tries (pytest-rerunfailures), reported as reruns."""
+    a wait can run out. Each gets two more tries (pytest-rerunfailures), reported as reruns;
+    ``KVRES_BROWSER_RERUNS=0`` runs each once (to see a first failure)."""
+    reruns = int(os.environ.get("KVRES_BROWSER_RERUNS", "2"))
     here = Path(__file__).parent
+    if reruns <= 0:
+        return
     for item in items:
         if Path(str(item.fspath)).parent == here:
-            item.add_marker(pytest.mark.flaky(reruns=2))
+            item.add_marker(pytest.mark.flaky(reruns=reruns))

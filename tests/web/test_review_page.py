@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 from tests.web.conftest import LiveServer, log_in
@@ -112,7 +113,13 @@ def test_review_overlays_verdict_by_key_and_scoring_changes(
     page.wait_for_selector(f"#queue-list li.judged[data-id='{first}']")
     assert page.locator("#queue-list li").count() == 4
     assert page.inner_text("#queue-position") == "2 of 4"
-    reviews = server.api(f"/detections/{first}/reviews")
+    # The page moves on at once and saves in the background: wait for the save to land.
+    deadline = time.monotonic() + 10.0
+    while True:
+        reviews = server.api(f"/detections/{first}/reviews")
+        if reviews or time.monotonic() > deadline:
+            break
+        time.sleep(0.1)
     assert [(r["reviewer"], r["verdict"]) for r in reviews] == [("ann", "found")]
 
     page.keyboard.press("k")  # back to the one just reviewed
