@@ -84,6 +84,8 @@ def test_verdict_keys_during_a_slow_image_never_judge_the_previous_pose(
     second_pose = reviewer.get(f"/detections/{second}")["pose_id"]
     held: list[Any] = []
     page.route(f"**/api/v1/poses/{second_pose}/images/*", lambda route: held.append(route))
+    late: list[Any] = []  # the first pose's orientation arrows, answered only once it is left
+    page.route(f"**/api/v1/detections/{first}/orientation", lambda route: late.append(route))
     _open_all(page, server, reviewer)
     assert _shown(page) == first
 
@@ -93,6 +95,10 @@ def test_verdict_keys_during_a_slow_image_never_judge_the_previous_pose(
     for key in ("f", "n", "u", "f"):  # a fast triager's next presses, while the images load
         page.keyboard.press(key)
     assert page.get_attribute("#viewer", "data-state") == "loading"
+    with page.expect_response(f"**/api/v1/detections/{first}/orientation"):
+        for route in late:
+            route.continue_()
+    page.wait_for_timeout(300)  # time for the answer's handler to run (and draw nothing)
     assert page.locator("#loading").is_visible()
     assert page.locator("button.verdict.found").is_disabled()
     assert page.locator("#view-left g.overlay *").count() == 0, "no overlays on other images"

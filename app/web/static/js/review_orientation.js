@@ -56,7 +56,8 @@
   document.addEventListener("kvres:detection-opened", async (event) => {
     const o = await api(`/detections/${event.detail.id}/orientation`);
     const viewer = document.getElementById("viewer");
-    if (!viewer || String(viewer.dataset.detection) !== String(event.detail.id)) return; // moved on
+    // moved on: another pose is shown, or is loading (its layers were cleared for it)
+    if (!viewer || viewer.dataset.state !== "ready" || String(viewer.dataset.detection) !== String(event.detail.id)) return;
     drawArrows(o);
     fillCard(o);
   });
