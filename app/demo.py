@@ -183,7 +183,8 @@ class _Waiter:
         self.deadline = time.monotonic() + timeout_s
 
     def wait(self, ids: Sequence[int]) -> dict[int, dict[str, Any]]:
-        """The result of each job that succeeded; failures are logged and left out."""
+        """The result of each job that succeeded, in the order of ``ids`` (however the database
+        returns them); failures are logged and left out."""
         pending, results = set(ids), {}
         while pending and time.monotonic() < self.deadline:
             with session_scope(self.sessions) as session:
@@ -196,7 +197,7 @@ class _Waiter:
                         pending.discard(job.id)
             if pending:
                 time.sleep(self.poll_s)
-        return results
+        return {job_id: results[job_id] for job_id in ids if job_id in results}
 
 
 def _earlier_job(session: Session, kind: str, **params: Any) -> Job | None:
