@@ -11,13 +11,14 @@ from __future__ import annotations
 import glob
 import os
 import shutil
-import socket
 import subprocess
 import tempfile
 import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+
+from tests.processes import free_port
 
 __all__ = ["create_database", "find_server_binaries", "postgres_server"]
 
@@ -29,12 +30,6 @@ def find_server_binaries() -> Path | None:
         return Path(on_path).parent
     found = sorted(glob.glob("/usr/lib/postgresql/*/bin/initdb"))
     return Path(found[-1]).parent if found else None
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _run(command: list[str], *, as_user: str | None) -> None:
@@ -55,7 +50,7 @@ def postgres_server(bin_dir: Path) -> Iterator[str]:
     data = root / "data"
     if as_user is not None:
         shutil.chown(root, user=as_user)
-    port = _free_port()
+    port = free_port()
     _run(
         [str(bin_dir / "initdb"), "-D", str(data), "-U", "postgres", "--auth=trust", "-E", "UTF8"],
         as_user=as_user,

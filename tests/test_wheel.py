@@ -15,11 +15,9 @@ from __future__ import annotations
 import os
 import re
 import shutil
-import socket
 import sqlite3
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from importlib import metadata
@@ -31,6 +29,7 @@ import pytest
 from app.core.db import alembic_config
 from app.core.security import CSRF_HEADER
 from kvres_core import __version__
+from tests.processes import free_port, serving
 
 pytestmark = pytest.mark.slow
 
@@ -77,12 +76,6 @@ def _constraints() -> str:
         if name and name != "kvres":
             pins.setdefault(name, dist.version)
     return "".join(f"{name}=={version}\n" for name, version in sorted(pins.items()))
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @pytest.fixture(scope="module")
@@ -138,34 +131,17 @@ def migrated(installed: Installed) -> Installed:
 @pytest.fixture(scope="module")
 def server(migrated: Installed) -> Iterator[str]:
     """``kvres serve`` of the installed wheel on a free loopback port: its base URL."""
-    port = _free_port()
-    url = f"http://127.0.0.1:{port}"
-    log_path = migrated.root / "server.log"
+    port = free_port()
     command = [str(migrated.venv / "bin" / "kvres"), "serve", "--port", str(port)]
-    with log_path.open("w") as log:
-        process = subprocess.Popen(
-            command, cwd=migrated.root, env=migrated.env, stdout=log, stderr=subprocess.STDOUT
-        )
-        try:
-            deadline = time.monotonic() + 60.0
-            while True:
-                try:
-                    if httpx.get(f"{url}/api/v1/health", timeout=5.0).status_code == 200:
-                        break
-                except httpx.TransportError:
-                    pass
-                if process.poll() is not None or time.monotonic() > deadline:
-                    log.flush()
-                    raise RuntimeError(f"kvres serve did not start:\n{log_path.read_text()}")
-                time.sleep(0.2)
-            yield url
-        finally:
-            process.terminate()
-            try:
-                process.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait()
+    with serving(
+        command,
+        port=port,
+        env=migrated.env,
+        log_path=migrated.root / "server.log",
+        cwd=migrated.root,
+        timeout_s=60.0,
+    ) as url:
+        yield url
 
 
 def test_the_installed_package_is_the_wheel_not_the_checkout(installed: Installed) -> None:

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import socket
 import subprocess
 import sys
 import time
@@ -26,6 +25,7 @@ import httpx
 import pytest
 
 from tests.factories import PASSWORD, write_browser_dataset
+from tests.processes import free_port, serving
 
 CHROMIUM_ARGS = [
     "--headless",
@@ -69,43 +69,16 @@ def _require_browser() -> str:
     return path
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @contextmanager
 def running_server(root: Path, env: dict[str, str]) -> Iterator[str]:
     """The app under uvicorn on a free loopback port, its log in ``root/server.log``: the
     base URL once ``/api/v1/health`` answers; stopped on exit."""
-    port = _free_port()
-    url = f"http://127.0.0.1:{port}"
+    port = free_port()
     command = [sys.executable, "-m", "uvicorn", "app.main:app", "--host", "127.0.0.1"]
-    with (root / "server.log").open("w") as log:
-        server = subprocess.Popen(
-            [*command, "--port", str(port)], env=env, stdout=log, stderr=subprocess.STDOUT
-        )
-        try:
-            deadline = time.monotonic() + 30.0
-            while True:
-                try:
-                    if httpx.get(f"{url}/api/v1/health", timeout=5.0).status_code == 200:
-                        break
-                except httpx.TransportError:
-                    pass
-                if server.poll() is not None or time.monotonic() > deadline:
-                    log.flush()
-                    text = (root / "server.log").read_text()
-                    raise RuntimeError(f"the server did not start: {text}")
-                time.sleep(0.1)
-            yield url
-        finally:
-            server.terminate()
-            try:
-                server.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                server.kill()
+    with serving(
+        [*command, "--port", str(port)], port=port, env=env, log_path=root / "server.log"
+    ) as url:
+        yield url
 
 
 @dataclass
