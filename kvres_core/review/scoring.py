@@ -406,6 +406,29 @@ def _fleiss_parts(counts: FloatArray) -> tuple[FloatArray, FloatArray]:
     return p_i.mean(axis=-1), (p_j**2).sum(axis=-1)
 
 
+def _fleiss_bootstrap(table: FloatArray, n_boot: int, rng: np.random.Generator) -> FloatArray:
+    """Kappa of ``n_boot`` resamples of the items of ``table`` (M, K), undefined ones dropped.
+
+    Kappa depends on an item only through its row of counts, and reviews give few distinct rows
+    (a few dozen among 10^5 items), so a resample of M items with replacement is drawn as how
+    many times each distinct row comes: a multinomial of M draws over the rows' shares, the same
+    distribution as resampling the items themselves, at a cost that does not grow with M.
+    """
+    if n_boot == 0:
+        return np.empty(0)
+    rows, times = np.unique(table, axis=0, return_counts=True)
+    m = int(times.sum())
+    r = rows.sum(axis=1)
+    p_row = (rows * (rows - 1)).sum(axis=1) / (r * (r - 1))  # Fleiss (1971) eq. (2)
+    share = rows / r[:, None]
+    weights = rng.multinomial(m, times / m, size=n_boot).astype(np.float64)  # (B, U)
+    b_o = weights @ p_row / m
+    b_e = ((weights @ share / m) ** 2).sum(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        kappas = np.where(b_e < 1.0 - 1e-12, (b_o - b_e) / (1.0 - b_e), np.nan)
+    return kappas[np.isfinite(kappas)]
+
+
 def fleiss_kappa(
     counts: npt.ArrayLike, *, confidence: float = 0.95, n_boot: int = 2000, seed: int = 0
 ) -> KappaResult:
@@ -454,15 +477,7 @@ def fleiss_kappa(
         why = "all ratings are in one category; kappa is undefined"
         return _undefined(m, p_o, p_e, method, confidence, why)
     kappa = (p_o - p_e) / (1.0 - p_e)
-    rng = np.random.default_rng(seed)
-    boot: list[FloatArray] = []
-    for start in range(0, n_boot, 256):  # blocks keep the (B, M, K) resample small
-        idx = rng.integers(0, m, size=(min(256, n_boot - start), m))
-        b_o, b_e = _fleiss_parts(table[idx])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            boot.append(np.where(b_e < 1.0 - 1e-12, (b_o - b_e) / (1.0 - b_e), np.nan))
-    kappas = np.concatenate(boot) if boot else np.empty(0)
-    kappas = kappas[np.isfinite(kappas)]
+    kappas = _fleiss_bootstrap(table, n_boot, np.random.default_rng(seed))
     if kappas.size < 2:
         nan = float("nan")
         return KappaResult(kappa, nan, nan, m, p_o, p_e, nan, method, confidence)

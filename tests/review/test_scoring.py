@@ -349,6 +349,25 @@ def test_fleiss_bootstrap_is_seeded() -> None:
     assert (a.low, a.high) != (c.low, c.high)
 
 
+def test_fleiss_bootstrap_by_rows_matches_resampling_the_items() -> None:
+    """The bootstrap draws how often each distinct row of counts comes; resampling the items
+    one by one (the definition) must give the same spread and interval."""
+    rng = np.random.default_rng(5)
+    r = informed_ratings(rng, 400, 3, math.sqrt(0.6), np.array([0.6, 0.3, 0.1]))
+    counts = np.stack([(r == k).sum(axis=1) for k in range(3)], axis=1).astype(float)
+    res = fleiss_kappa(counts, n_boot=4000, seed=1)
+    direct = []
+    for _ in range(4000):
+        sample = counts[rng.integers(0, len(counts), len(counts))]
+        n = sample.sum(axis=1)
+        p_o = ((sample * (sample - 1)).sum(axis=1) / (n * (n - 1))).mean()
+        p_e = ((sample / n[:, None]).mean(axis=0) ** 2).sum()
+        direct.append((p_o - p_e) / (1 - p_e))
+    assert res.se == pytest.approx(float(np.std(direct, ddof=1)), rel=0.06)
+    low, high = np.quantile(direct, [0.025, 0.975])
+    assert (res.low, res.high) == pytest.approx((low, high), abs=0.25 * res.se)
+
+
 def test_fleiss_kappa_near_zero_for_independent_raters() -> None:
     rng = np.random.default_rng(2)
     ratings = rng.integers(0, 3, size=(20_000, 4))
