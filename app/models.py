@@ -265,7 +265,8 @@ class Detection(Base):
     what its reviews add up to under the dataset's review policy (:mod:`app.services.consensus`),
     recomputed whenever a verdict, an adjudication or the policy changes. ``suspicion_tier``,
     ``suspicion_key`` and ``near_boundary`` are its rank in the review queue, ``verdict_count``
-    its number of current reviews (:mod:`app.services.suspicion`).
+    its number of current reviews (:mod:`app.services.suspicion`); ``queued`` whether it still
+    needs verdicts under its dataset's review policy (:mod:`app.services.consensus`).
     """
 
     __tablename__ = "detection"
@@ -276,6 +277,8 @@ class Detection(Base):
         Index(
             "ix_detection_model_set_queue", "model_set_id", "suspicion_tier", "suspicion_key", "id"
         ),
+        # The queue's length, counted on the index alone.
+        Index("ix_detection_queued", "queued", "model_set_id"),
     )
 
     id: Mapped[int] = mapped_column(primary_key=True)
@@ -307,6 +310,7 @@ class Detection(Base):
     suspicion_key: Mapped[float] = mapped_column(Float, default=1.0e300, server_default="1e300")
     near_boundary: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false())
     verdict_count: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
+    queued: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false())
     created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
 
     pose: Mapped[Pose] = relationship()
@@ -383,7 +387,11 @@ class Review(Base):
     """
 
     __tablename__ = "review"
-    __table_args__ = (UniqueConstraint("detection_id", "user_id"),)
+    __table_args__ = (
+        UniqueConstraint("detection_id", "user_id"),
+        # A reviewer's verdicts, for the length of "needs my verdict".
+        Index("ix_review_user", "user_id", "detection_id"),
+    )
 
     id: Mapped[int] = mapped_column(primary_key=True)
     detection_id: Mapped[int] = mapped_column(ForeignKey("detection.id", ondelete="CASCADE"))

@@ -8,7 +8,8 @@ acceptance that no reviewer contradicted is enough (``auto_accept_suffices``).
 
 The **consensus** of a detection, stored in ``detection.consensus`` and recomputed whenever a
 verdict, an adjudication or the policy changes (:func:`recompute_consensus`, which also keeps
-``detection.verdict_count``, the number of current verdicts the review queue filters on). With
+``detection.verdict_count``, the number of current verdicts the review queue filters on, and
+``detection.queued``, whether it still needs verdicts: :func:`needs_verdicts`). With
 ``n`` the number of current verdicts (one per reviewer, carried-over ones included), ``f`` of them
 ``found`` and ``x`` ``not_found``, and ``k`` the policy's required number:
 
@@ -31,10 +32,24 @@ verdict, an adjudication or the policy changes (:func:`recompute_consensus`, whi
 from __future__ import annotations
 
 from collections import Counter, defaultdict
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass
+from typing import Any, cast
 
-from sqlalchemy import select, update
+from sqlalchemy import (
+    ColumnElement,
+    Connection,
+    Table,
+    and_,
+    case,
+    false,
+    func,
+    literal,
+    or_,
+    select,
+    true,
+    update,
+)
 from sqlalchemy.orm import Session
 
 from app.models import Adjudication, Detection, Pose, Review, ReviewPolicy, User, utcnow
@@ -47,11 +62,13 @@ __all__ = [
     "TO_ADJUDICATE",
     "Policy",
     "consensus_state",
+    "needs_verdicts",
     "policies",
     "policy_of",
     "policy_requires",
     "recompute_consensus",
     "recompute_dataset",
+    "refresh_queued",
     "set_policy",
     "visible_consensus",
 ]
@@ -68,6 +85,7 @@ CONSENSUS_STATES = (
 )
 TO_ADJUDICATE = ("disputed", "unsure")
 SETTLED_STATES = ("agreed_found", "agreed_not_found", "adjudicated_found", "adjudicated_not_found")
+_ADJUDICATED = ("adjudicated_found", "adjudicated_not_found")
 _CHUNK = 500
 
 
@@ -234,6 +252,7 @@ def _recompute_chunk(session: Session, ids: list[int]) -> dict[int, str]:
         session.execute(
             update(Detection).where(Detection.id.in_(counted_ids)).values(verdict_count=count)
         )
+    refresh_queued(session, _DETECTIONS.c.id.in_(ids))
     return out
 
 
@@ -245,6 +264,59 @@ def recompute_dataset(*, session: Session, dataset_id: int) -> dict[int, str]:
         .where(Pose.dataset_id == dataset_id)
     )
     return recompute_consensus(session=session, detection_ids=list(ids))
+
+
+def needs_verdicts(policy: Callable[[str], ColumnElement[Any]]) -> ColumnElement[bool]:
+    """Whether a detection still needs verdicts under its dataset's review policy, in SQL.
+
+    ``policy(name)`` is the SQL value of the policy's field ``name`` for the detection's dataset
+    (the default policy's where the dataset has none). Not settled by a lead, fewer verdicts
+    than required, and begun, or to be reviewed by the policy: all, over the spec (tier 0) or
+    rejected near the boundary.
+    """
+    return and_(
+        Detection.consensus.not_in(_ADJUDICATED),
+        Detection.verdict_count < policy("required_verdicts"),
+        or_(
+            Detection.verdict_count > 0,
+            policy("review_all"),
+            and_(policy("review_over_spec"), Detection.suspicion_tier == 0),
+            and_(policy("review_near_boundary"), Detection.near_boundary),
+        ),
+    )
+
+
+def _default(name: str) -> ColumnElement[Any]:
+    value = getattr(DEFAULT_POLICY, name)
+    if isinstance(value, bool):
+        return true() if value else false()
+    return literal(value)
+
+
+def _stored_policy(name: str) -> ColumnElement[Any]:
+    """The policy's field for the detection being updated (a correlated subquery)."""
+    dataset = select(Pose.dataset_id).where(Pose.id == Detection.pose_id).scalar_subquery()
+    stored = select(getattr(ReviewPolicy, name)).where(ReviewPolicy.dataset_id == dataset)
+    return func.coalesce(stored.scalar_subquery(), _default(name))
+
+
+_DETECTIONS = cast(Table, Detection.__table__)
+
+
+def refresh_queued(connection: Connection | Session, where: ColumnElement[bool]) -> None:
+    """Store :func:`needs_verdicts` in ``detection.queued`` for the detections ``where`` selects.
+
+    Called wherever what it reads changes: a detection's rank (:mod:`app.services.suspicion`),
+    its verdicts, consensus or its dataset's policy (:func:`recompute_consensus`). The queue's
+    length is counted from it (:mod:`app.services.detections`).
+    """
+    needed = case((needs_verdicts(_stored_policy), True), else_=False)
+    connection.execute(
+        update(_DETECTIONS)
+        .where(where)
+        .values(queued=needed)
+        .execution_options(synchronize_session=False)
+    )
 
 
 def visible_consensus(state: str, *, user: User, judged: bool) -> str:

@@ -27,13 +27,13 @@ import json
 import math
 from collections import defaultdict
 from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from itertools import islice
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from sqlalchemy import Select, and_, exists, false, func, not_, or_, select, true, tuple_
+from sqlalchemy import Select, exists, false, func, not_, select, true, tuple_
 from sqlalchemy.orm import Session, contains_eager, defer, joinedload
 
 from app.models import (
@@ -50,7 +50,13 @@ from app.models import (
 from app.schemas import DetectionOut, MetricCheckOut, ResidualOut, ReviewOut
 from app.services.audit import sees_all
 from app.services.carry_over import CARRY_TOLERANCE_PX, distance_px
-from app.services.consensus import DEFAULT_POLICY, Policy, policies, visible_consensus
+from app.services.consensus import (
+    DEFAULT_POLICY,
+    Policy,
+    needs_verdicts,
+    policies,
+    visible_consensus,
+)
 from app.services.queue_checks import metric_checks
 from app.services.suspicion import (
     BOUNDARY_FRACTION,
@@ -79,7 +85,6 @@ __all__ = [
     "shipped_rule",
 ]
 
-_ADJUDICATED = ("adjudicated_found", "adjudicated_not_found")
 _CHUNK = 100
 _STREAM = 500
 
@@ -188,31 +193,17 @@ def _in_ranges(metrics: Mapping[str, Any], ranges: Sequence[MetricRange]) -> boo
 _RANK = (Detection.suspicion_tier, Detection.suspicion_key, Detection.id)
 
 
+def _joined_policy(name: str) -> Any:
+    """The policy's field of the joined ``review_policy`` row, the default's without one."""
+    default = getattr(DEFAULT_POLICY, name)
+    if isinstance(default, bool):
+        return func.coalesce(getattr(ReviewPolicy, name), true() if default else false())
+    return func.coalesce(getattr(ReviewPolicy, name), default)
+
+
 def _needs_verdicts() -> Any:
     """The policy's test (module docstring) on the stored rank and verdict count."""
-    d = DEFAULT_POLICY
-    required = func.coalesce(ReviewPolicy.required_verdicts, d.required_verdicts)
-    return and_(
-        Detection.consensus.not_in(_ADJUDICATED),
-        Detection.verdict_count < required,
-        or_(
-            Detection.verdict_count > 0,
-            func.coalesce(ReviewPolicy.review_all, true() if d.review_all else false()),
-            and_(
-                func.coalesce(
-                    ReviewPolicy.review_over_spec, true() if d.review_over_spec else false()
-                ),
-                Detection.suspicion_tier == 0,
-            ),
-            and_(
-                func.coalesce(
-                    ReviewPolicy.review_near_boundary,
-                    true() if d.review_near_boundary else false(),
-                ),
-                Detection.near_boundary,
-            ),
-        ),
-    )
+    return needs_verdicts(_joined_policy)
 
 
 def _where(query: Select[Any], filters: QueueFilter, *, residual_joined: bool) -> Select[Any]:
@@ -300,8 +291,53 @@ def _stream(
         result.close()
 
 
+# The filters :func:`_tally` counts on indexes; any other goes through the queue's own query.
+_TALLIED = frozenset({"dataset_id", "model_set_id", "needs_review", "unreviewed_by"})
+
+
+def _tally(session: Session, filters: QueueFilter) -> int | None:
+    """The length of the review queue from the stored ``queued`` flag, or None when
+    ``filters`` hold more than a dataset and model set.
+
+    "Needs my verdict" is what needs verdicts less what of it the reviewer judged: one count
+    on ``ix_detection_queued`` and one on the reviewer's verdicts (``ix_review_user``), not a
+    test of every queued detection against the reviewer's verdicts.
+    """
+    if not filters.needs_review or any(
+        getattr(filters, f.name) not in (None, (), False)
+        for f in fields(filters)
+        if f.name not in _TALLIED
+    ):
+        return None
+
+    def narrowed(query: Select[Any]) -> Select[Any]:
+        query = query.where(Detection.queued)
+        if filters.model_set_id is not None:
+            query = query.where(Detection.model_set_id == filters.model_set_id)
+        if filters.dataset_id is not None:
+            query = query.join(Pose, Pose.id == Detection.pose_id).where(
+                Pose.dataset_id == filters.dataset_id
+            )
+        return query
+
+    total = session.scalar(narrowed(select(func.count()).select_from(Detection))) or 0
+    if filters.unreviewed_by is not None:
+        judged = (
+            select(func.count())
+            .select_from(Review)
+            .join(Detection, Detection.id == Review.detection_id)
+            .where(Review.user_id == filters.unreviewed_by)
+        )
+        total -= session.scalar(narrowed(judged)) or 0
+    return total
+
+
 def _count(session: Session, filters: QueueFilter, before: Cursor | None = None) -> int:
     """The length of the queue (of the part of it before ``before``)."""
+    if before is None:
+        tallied = _tally(session, filters)
+        if tallied is not None:
+            return tallied
     if filters.metric_ranges:
         query = _ids_query(filters, Detection.metrics)
         if before is not None:
@@ -450,10 +486,14 @@ def _carry_over_notes(
             unjudged.append(d)
     if not unjudged:
         return notes
-    own = select(Review.detection_id).where(Review.carried_from_detection_id.is_(None))
+    # Correlated, so that only the chunk's detections are looked up in the reviews (an
+    # ``IN (SELECT ...)`` reads every review of the database first).
+    own = exists().where(
+        Review.detection_id == Detection.id, Review.carried_from_detection_id.is_(None)
+    )
     twins: dict[tuple[int, str], list[Detection]] = defaultdict(list)
     for chunk in _chunks([d.pose_id for d in unjudged]):
-        query = select(Detection).where(Detection.pose_id.in_(chunk), Detection.id.in_(own))
+        query = select(Detection).where(Detection.pose_id.in_(chunk), own)
         for other in session.scalars(query):
             twins[(other.pose_id, other.fiducial)].append(other)
     missing = {o.model_set_id for group in twins.values() for o in group} - set(model_sets)

@@ -18,6 +18,8 @@ The queue is ordered by ``(suspicion_tier, suspicion_key, id)``, an index of tho
 The columns are kept up to date by a ``before_flush`` hook for detections and residuals written
 through the ORM, by :func:`refresh_suspicion` after bulk upserts (the pipeline's store step),
 and by :func:`backfill_suspicion` for rows inserted in bulk (migrations, benchmark databases).
+Each of them also refreshes ``queued`` (:func:`app.services.consensus.refresh_queued`), which
+reads the rank: an ``after_flush`` hook for the ORM writes.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from sqlalchemy import Connection, Table, bindparam, event, func, select, update
 from sqlalchemy.orm import Session, UOWTransaction
 
 from app.models import Detection, Residual, Review
+from app.services.consensus import refresh_queued
 from kvres_core.detection.acceptance import AcceptanceRule, rule_from_dict
 from kvres_core.errors import ConfigurationError
 
@@ -221,12 +224,16 @@ def refresh_suspicion(*, session: Session, detection_ids: Iterable[int]) -> int:
     changed = 0
     for chunk in _chunks(sorted(set(detection_ids))):
         changed += _store(session, session.execute(_ROWS.where(Detection.id.in_(chunk))))
+        refresh_queued(session, _DETECTIONS.c.id.in_(chunk))
     return changed
 
 
-def backfill_suspicion(connection: Connection, *, after_id: int = 0, batch: int = 2000) -> None:
-    """Rank every detection with an id over ``after_id`` and count its verdicts, in batches of
-    ids (for rows inserted in bulk)."""
+def backfill_suspicion(
+    connection: Connection, *, after_id: int = 0, batch: int = 2000, queued: bool = True
+) -> None:
+    """Rank every detection with an id over ``after_id``, count its verdicts and (``queued``)
+    store whether it needs verdicts, in batches of ids (for rows inserted in bulk; migration
+    0003 ran before ``queued`` existed)."""
     last = after_id
     while True:
         rows = list(
@@ -240,6 +247,8 @@ def backfill_suspicion(connection: Connection, *, after_id: int = 0, batch: int 
     connection.execute(
         update(_DETECTIONS).where(_DETECTIONS.c.id > after_id).values(verdict_count=counts)
     )
+    if queued:
+        refresh_queued(connection, _DETECTIONS.c.id > after_id)
 
 
 def _residuals(
@@ -294,3 +303,18 @@ def _rank_on_flush(session: Session, _context: UOWTransaction, _instances: objec
         for name, value in s.columns().items():
             if getattr(detection, name) != value:
                 setattr(detection, name, value)
+
+
+@event.listens_for(Session, "after_flush")
+def _queued_after_flush(session: Session, _context: UOWTransaction) -> None:
+    """Store ``queued`` of the detections whose rank the flush may have changed (in SQL, so it
+    runs once the rows are written)."""
+    ids: set[int | None] = {
+        o.id if isinstance(o, Detection) else o.detection_id
+        for o in (*session.new, *session.dirty)
+        if isinstance(o, Detection | Residual)
+    }
+    ids.discard(None)
+    connection = session.connection()
+    for chunk in _chunks(sorted(i for i in ids if i is not None)):
+        refresh_queued(connection, _DETECTIONS.c.id.in_(chunk))

@@ -57,7 +57,7 @@ def test_the_repositorys_alembic_ini_names_the_packaged_migrations() -> None:
     assert MIGRATIONS_DIR.parent == Path(__file__).resolve().parents[2] / "app"
 
 
-def test_migration_0003_ranks_the_detections_already_stored(tmp_path: Path) -> None:
+def test_migrations_0003_and_0004_rank_and_flag_the_stored_detections(tmp_path: Path) -> None:
     url = f"sqlite:///{tmp_path / 'db.sqlite3'}"
     from alembic import command
 
@@ -126,7 +126,7 @@ def test_migration_0003_ranks_the_detections_already_stored(tmp_path: Path) -> N
                         f" created_at, updated_at) VALUES ({i}, {user}, 'found', '', 1, 0, 0)"
                     )
                 )
-    upgrade_database(url)
+    upgrade_database(url, "0003_i17_queue_rank")
     with engine.connect() as c:
         ranked = c.execute(
             text(
@@ -140,6 +140,28 @@ def test_migration_0003_ranks_the_detections_already_stored(tmp_path: Path) -> N
         (3, 2, 1.0e300, 0, 2),
         (4, 3, -4.0, 0, 0),
     ]
+    # 0004: whether each still needs verdicts under the default policy (2 verdicts; over the
+    # spec or rejected near the boundary, or begun): 1 (1 verdict) and 2, not 3 (2 verdicts)
+    # nor 4 (accepted, within the spec); with a policy of one verdict, 2 alone.
+    upgrade_database(url)
+    with engine.connect() as c:
+        queued = c.execute(text("SELECT id FROM detection WHERE queued ORDER BY id")).all()
+    assert [r.id for r in queued] == [1, 2]
+    command.downgrade(alembic_config(url), "0003_i17_queue_rank")
+    with engine.begin() as c:
+        c.execute(
+            text(
+                "INSERT INTO review_policy (dataset_id, required_verdicts, review_over_spec,"
+                " review_near_boundary, review_all, auto_accept_suffices, updated_at)"
+                " VALUES (1, 1, 1, 1, 0, 1, 0)"
+            )
+        )
+    upgrade_database(url)
+    with engine.connect() as c:
+        queued = c.execute(text("SELECT id FROM detection WHERE queued ORDER BY id")).all()
+        indexes = {i["name"] for i in inspect(c).get_indexes("review")}
+    assert [r.id for r in queued] == [2]
+    assert "ix_review_user" in indexes
     command.downgrade(alembic_config(url), "0002_i15_orientation")
     with engine.connect() as c:
         kept = [

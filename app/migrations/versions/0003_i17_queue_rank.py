@@ -46,10 +46,11 @@ def upgrade() -> None:
     op.create_index("ix_pose_sol", "pose", ["sol"])
     op.create_index("ix_pose_resolution", "pose", ["resolution"])
     op.create_index("ix_pose_data_set", "pose", ["data_set"])
-    # The rank of the rows already there (it reads the shipped acceptance rule, in Python).
+    # The rank of the rows already there (it reads the shipped acceptance rule, in Python);
+    # ``detection.queued`` comes with 0004.
     from app.services.suspicion import backfill_suspicion
 
-    backfill_suspicion(op.get_bind())
+    backfill_suspicion(op.get_bind(), queued=False)
 
 
 def downgrade() -> None:
