@@ -10,9 +10,10 @@ valid), then the server is started (one uvicorn process, no job runner) and each
 requested ``--requests`` times one at a time (c1), then ``--requests`` times from 8 clients at
 once (c8), logged in as a reviewer:
 
-queue (``/detections?queue=true&mine_unreviewed=true&limit=500``), detail, overlays, trend,
-summary, scoring, verdict (POST of a review). Detail, overlays and verdict take a different
-detection each time.
+queue (``/detections?queue=true&mine_unreviewed=true&limit=N``, N the page size the review
+page asks for, read from its script and printed), queue500 (the same with ``limit=500``),
+detail, overlays, trend, summary, scoring, verdict (POST of a review). Detail, overlays and
+verdict take a different detection each time.
 
 Printed per database: p50 / p95 / p99 in ms per endpoint and concurrency, and the server's
 peak RSS. A request answered with an error is timed and counted (``errors``), not retried.
@@ -27,6 +28,7 @@ import argparse
 import contextlib
 import json
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -62,7 +64,8 @@ from app.services.users import create_user
 
 ROOT = Path(__file__).resolve().parents[1]
 PASSWORD = "bench-password-123"
-ENDPOINTS = ("queue", "detail", "overlays", "trend", "summary", "scoring", "verdict")
+ENDPOINTS = ("queue", "queue500", "detail", "overlays", "trend", "summary", "scoring", "verdict")
+REVIEW_SCRIPT = ROOT / "app" / "web" / "static" / "js" / "review.js"
 _CHUNK = 5000
 
 
@@ -256,8 +259,18 @@ class PeakRss:
         self._thread.join()
 
 
+def review_page_size(script: Path = REVIEW_SCRIPT) -> int:
+    """The number of rows the review page asks the queue for: its ``PAGE`` default."""
+    text = script.read_text(encoding="utf-8")
+    found = re.search(r"const PAGE = .*\|\|\s*(\d+)", text)
+    if found is None:
+        raise RuntimeError(f"{script.name}: no 'const PAGE = ... || <rows>' line to read")
+    return int(found.group(1))
+
+
 def _requests(ids: dict[str, Any]) -> dict[str, Callable[[httpx.Client, int], httpx.Response]]:
     detections = ids["detection_ids"]
+    page = review_page_size()
     ms, ds = ids["model_set_id"], ids["dataset_id"]
 
     def pick(k: int) -> int:
@@ -265,6 +278,9 @@ def _requests(ids: dict[str, Any]) -> dict[str, Callable[[httpx.Client, int], ht
 
     return {
         "queue": lambda c, k: c.get(
+            "/api/v1/detections", params={"queue": "true", "mine_unreviewed": "true", "limit": page}
+        ),
+        "queue500": lambda c, k: c.get(
             "/api/v1/detections", params={"queue": "true", "mine_unreviewed": "true", "limit": 500}
         ),
         "detail": lambda c, k: c.get(f"/api/v1/detections/{pick(k)}"),
@@ -385,10 +401,15 @@ def main() -> None:
     args = parser.parse_args()
     names = tuple(args.endpoint or ENDPOINTS)
     kinds = args.database or ["sqlite", "postgresql"]
-    result: dict[str, Any] = {"poses": args.poses, "databases": {}}
+    page = review_page_size()
+    print(f"queue: limit={page}, the review page's ({REVIEW_SCRIPT.name}); queue500: limit=500")
+    result: dict[str, Any] = {"poses": args.poses, "queue_limit": page, "databases": {}}
     for kind in kinds:
         result["databases"][kind] = run(kind, args.poses, args.requests, args.timeout, names)
-    print(f"\n{args.poses} poses; p50 / p95 / p99 ms; {args.requests} requests per cell\n")
+    print(
+        f"\n{args.poses} poses; p50 / p95 / p99 ms; {args.requests} requests per cell;"
+        f" queue limit={page} (the review page's), queue500 limit=500\n"
+    )
     print("| database | endpoint | c1 | c8 |")
     print("|---|---|---|---|")
     for kind, figures in result["databases"].items():

@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydantic import TypeAdapter
 from sqlalchemy import Select, exists, false, func, not_, select, true, tuple_
 from sqlalchemy.orm import Session, contains_eager, defer, joinedload
 
@@ -552,7 +553,12 @@ def _context(session: Session, detections: Sequence[Detection]) -> _Context:
     )
 
 
-def _out(detection: Detection, user: User, context: _Context) -> DetectionOut:
+_RESIDUAL_FIELDS = tuple(ResidualOut.model_fields)
+_OUTS = TypeAdapter(list[DetectionOut])
+
+
+def _out(detection: Detection, user: User, context: _Context) -> dict[str, Any]:
+    """The fields of the detection's :class:`DetectionOut`, checked with the page's others."""
     reviews = context.reviews.get(detection.id, [])
     count = len(reviews)
     mine = next((r for r in reviews if r.user_id == user.id), None)
@@ -565,7 +571,7 @@ def _out(detection: Detection, user: User, context: _Context) -> DetectionOut:
     model_set, version = context.model_sets.get(detection.model_set_id, ("", 1))
     checks = metric_checks(detection.metrics or {}, shipped_rule())
     note = context.notes.get(detection.id, "")
-    return DetectionOut(
+    return dict(
         id=detection.id,
         pose_id=detection.pose_id,
         model_set_id=detection.model_set_id,
@@ -592,7 +598,9 @@ def _out(detection: Detection, user: User, context: _Context) -> DetectionOut:
         verdict_count=count,
         has_score_map_left=detection.score_map_left_path is not None,
         has_score_map_right=detection.score_map_right_path is not None,
-        residual=None if residual is None else ResidualOut.model_validate(residual),
+        residual=None
+        if residual is None
+        else {name: getattr(residual, name) for name in _RESIDUAL_FIELDS},
         my_verdict=None if mine is None else mine.verdict,
         reviews=[review_out(r) for r in visible] if visible else None,
         rig=rig,
@@ -611,7 +619,8 @@ def detection_outs(
     if not detections:
         return []
     context = _context(session, detections)
-    return [_out(d, user, context) for d in detections]
+    # One validation of the whole page (in pydantic's core), not one per row and nested model.
+    return _OUTS.validate_python([_out(d, user, context) for d in detections])
 
 
 def detection_out(*, session: Session, detection: Detection, user: User) -> DetectionOut:
