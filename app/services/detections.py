@@ -16,7 +16,8 @@ The database does the ranking: each detection stores its rank (:mod:`app.service
 and its number of verdicts, an index orders the queue, and a page is one query that starts
 after a *cursor* (the rank of the last row shown, :class:`Cursor`) rather than skipping
 ``offset`` rows. Filters on metrics (``metric_ranges``) read the ``metrics`` JSON, so they are
-applied in Python to the ranked rows as they stream in.
+applied in Python to the ranked rows as they stream in. The queue's length is counted from the
+stored ``detection.queued`` flag and the reviewer's own verdicts (:func:`_tally`), on indexes.
 """
 
 from __future__ import annotations

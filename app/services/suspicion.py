@@ -309,12 +309,11 @@ def _rank_on_flush(session: Session, _context: UOWTransaction, _instances: objec
 def _queued_after_flush(session: Session, _context: UOWTransaction) -> None:
     """Store ``queued`` of the detections whose rank the flush may have changed (in SQL, so it
     runs once the rows are written)."""
-    ids: set[int | None] = {
+    ids = {
         o.id if isinstance(o, Detection) else o.detection_id
         for o in (*session.new, *session.dirty)
         if isinstance(o, Detection | Residual)
     }
-    ids.discard(None)
     connection = session.connection()
     for chunk in _chunks(sorted(i for i in ids if i is not None)):
         refresh_queued(connection, _DETECTIONS.c.id.in_(chunk))
