@@ -293,14 +293,19 @@ def _default(name: str) -> ColumnElement[Any]:
     return literal(value)
 
 
+_DETECTIONS = cast(Table, Detection.__table__)
+
+
 def _stored_policy(name: str) -> ColumnElement[Any]:
     """The policy's field for the detection being updated (a correlated subquery)."""
-    dataset = select(Pose.dataset_id).where(Pose.id == Detection.pose_id).scalar_subquery()
-    stored = select(getattr(ReviewPolicy, name)).where(ReviewPolicy.dataset_id == dataset)
+    stored = (
+        select(getattr(ReviewPolicy, name))
+        .join(Pose, Pose.dataset_id == ReviewPolicy.dataset_id)
+        .where(Pose.id == _DETECTIONS.c.pose_id)
+        .correlate(_DETECTIONS)
+    )
     return func.coalesce(stored.scalar_subquery(), _default(name))
 
-
-_DETECTIONS = cast(Table, Detection.__table__)
 
 
 def refresh_queued(connection: Connection | Session, where: ColumnElement[bool]) -> None:

@@ -169,3 +169,23 @@ def test_queue_count_follows_the_detections_the_pipeline_stores(
     assert _assert_counts_match(client) == [stored[0] - 2, stored[1] - 1, stored[2] - 1]
     detect()  # the same detections stored again over the old rows: verdicts and counts stay
     assert _assert_counts_match(client) == [stored[0] - 2, stored[1] - 1, stored[2] - 1]
+
+
+def test_queue_count_reads_each_datasets_own_policy(client: TestClient) -> None:
+    first = add_detection_rows(client, poses=4, residual_mm=(2.0,))
+    second = add_detection_rows(client, poses=4, residual_mm=(2.0,))
+    for user in REVIEWERS:
+        make_user(client, user)
+    make_user(client, "lea", role="lead")
+    # Within the spec: only the two rejected detections of each dataset need verdicts.
+    assert _assert_counts_match(client) == [4, 4, 4]
+    for rows, everything in ((second, True), (first, True), (second, False)):
+        login(client, "lea")
+        response = client.put(
+            f"/api/v1/datasets/{rows['dataset_id']}/review-policy",
+            json={"required_verdicts": 2, "review_all": everything},
+        )
+        assert response.status_code == 200, response.text
+    assert _assert_counts_match(client) == [6, 6, 6]
+    assert _assert_counts_match(client, dataset_id=first["dataset_id"]) == [4, 4, 4]
+    assert _assert_counts_match(client, dataset_id=second["dataset_id"]) == [2, 2, 2]
