@@ -307,7 +307,6 @@ def _stored_policy(name: str) -> ColumnElement[Any]:
     return func.coalesce(stored.scalar_subquery(), _default(name))
 
 
-
 def refresh_queued(connection: Connection | Session, where: ColumnElement[bool]) -> None:
     """Store :func:`needs_verdicts` in ``detection.queued`` for the detections ``where`` selects.
 
