@@ -488,16 +488,22 @@ def _carry_over_notes(
             unjudged.append(d)
     if not unjudged:
         return notes
-    # Correlated, so that only the chunk's detections are looked up in the reviews (an
-    # ``IN (SELECT ...)`` reads every review of the database first).
-    own = exists().where(
-        Review.detection_id == Detection.id, Review.carried_from_detection_id.is_(None)
-    )
+    # Two lookups by index, the poses' detections then which of them have verdicts of their
+    # own, so that no plan starts from the whole review table (nor needs fresh statistics).
     twins: dict[tuple[int, str], list[Detection]] = defaultdict(list)
     for chunk in _chunks([d.pose_id for d in unjudged]):
-        query = select(Detection).where(Detection.pose_id.in_(chunk), own)
-        for other in session.scalars(query):
-            twins[(other.pose_id, other.fiducial)].append(other)
+        candidates = {
+            o.id: o for o in session.scalars(select(Detection).where(Detection.pose_id.in_(chunk)))
+        }
+        for ids in _chunks(list(candidates)):
+            judged = select(Review.detection_id).where(
+                Review.detection_id.in_(ids), Review.carried_from_detection_id.is_(None)
+            )
+            for other_id in set(session.scalars(judged)):
+                other = candidates[other_id]
+                twins[(other.pose_id, other.fiducial)].append(other)
+    for group in twins.values():
+        group.sort(key=lambda o: o.id)
     missing = {o.model_set_id for group in twins.values() for o in group} - set(model_sets)
     if missing:
         names = select(CameraModelSet.id, CameraModelSet.name, CameraModelSet.version)
