@@ -16,7 +16,8 @@ The database does the ranking: each detection stores its rank (:mod:`app.service
 and its number of verdicts, an index orders the queue, and a page is one query that starts
 after a *cursor* (the rank of the last row shown, :class:`Cursor`) rather than skipping
 ``offset`` rows. Filters on metrics (``metric_ranges``) read the ``metrics`` JSON, so they are
-applied in Python to the ranked rows as they stream in.
+applied in Python to the ranked rows as they stream in. The queue's length is counted from the
+stored ``detection.queued`` flag and the reviewer's own verdicts (:func:`_tally`), on indexes.
 """
 
 from __future__ import annotations
@@ -27,13 +28,14 @@ import json
 import math
 from collections import defaultdict
 from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from itertools import islice
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from sqlalchemy import Select, and_, exists, false, func, not_, or_, select, true, tuple_
+from pydantic import TypeAdapter
+from sqlalchemy import Select, exists, false, func, not_, select, true, tuple_
 from sqlalchemy.orm import Session, contains_eager, defer, joinedload
 
 from app.models import (
@@ -50,7 +52,13 @@ from app.models import (
 from app.schemas import DetectionOut, MetricCheckOut, ResidualOut, ReviewOut
 from app.services.audit import sees_all
 from app.services.carry_over import CARRY_TOLERANCE_PX, distance_px
-from app.services.consensus import DEFAULT_POLICY, Policy, policies, visible_consensus
+from app.services.consensus import (
+    DEFAULT_POLICY,
+    Policy,
+    needs_verdicts,
+    policies,
+    visible_consensus,
+)
 from app.services.queue_checks import metric_checks
 from app.services.suspicion import (
     BOUNDARY_FRACTION,
@@ -79,7 +87,6 @@ __all__ = [
     "shipped_rule",
 ]
 
-_ADJUDICATED = ("adjudicated_found", "adjudicated_not_found")
 _CHUNK = 100
 _STREAM = 500
 
@@ -188,31 +195,17 @@ def _in_ranges(metrics: Mapping[str, Any], ranges: Sequence[MetricRange]) -> boo
 _RANK = (Detection.suspicion_tier, Detection.suspicion_key, Detection.id)
 
 
+def _joined_policy(name: str) -> Any:
+    """The policy's field of the joined ``review_policy`` row, the default's without one."""
+    default = getattr(DEFAULT_POLICY, name)
+    if isinstance(default, bool):
+        return func.coalesce(getattr(ReviewPolicy, name), true() if default else false())
+    return func.coalesce(getattr(ReviewPolicy, name), default)
+
+
 def _needs_verdicts() -> Any:
     """The policy's test (module docstring) on the stored rank and verdict count."""
-    d = DEFAULT_POLICY
-    required = func.coalesce(ReviewPolicy.required_verdicts, d.required_verdicts)
-    return and_(
-        Detection.consensus.not_in(_ADJUDICATED),
-        Detection.verdict_count < required,
-        or_(
-            Detection.verdict_count > 0,
-            func.coalesce(ReviewPolicy.review_all, true() if d.review_all else false()),
-            and_(
-                func.coalesce(
-                    ReviewPolicy.review_over_spec, true() if d.review_over_spec else false()
-                ),
-                Detection.suspicion_tier == 0,
-            ),
-            and_(
-                func.coalesce(
-                    ReviewPolicy.review_near_boundary,
-                    true() if d.review_near_boundary else false(),
-                ),
-                Detection.near_boundary,
-            ),
-        ),
-    )
+    return needs_verdicts(_joined_policy)
 
 
 def _where(query: Select[Any], filters: QueueFilter, *, residual_joined: bool) -> Select[Any]:
@@ -300,8 +293,53 @@ def _stream(
         result.close()
 
 
+# The filters :func:`_tally` counts on indexes; any other goes through the queue's own query.
+_TALLIED = frozenset({"dataset_id", "model_set_id", "needs_review", "unreviewed_by"})
+
+
+def _tally(session: Session, filters: QueueFilter) -> int | None:
+    """The length of the review queue from the stored ``queued`` flag, or None when
+    ``filters`` hold more than a dataset and model set.
+
+    "Needs my verdict" is what needs verdicts less what of it the reviewer judged: one count
+    on ``ix_detection_queued`` and one on the reviewer's verdicts (``ix_review_user``), not a
+    test of every queued detection against the reviewer's verdicts.
+    """
+    if not filters.needs_review or any(
+        getattr(filters, f.name) not in (None, (), False)
+        for f in fields(filters)
+        if f.name not in _TALLIED
+    ):
+        return None
+
+    def narrowed(query: Select[Any]) -> Select[Any]:
+        query = query.where(Detection.queued)
+        if filters.model_set_id is not None:
+            query = query.where(Detection.model_set_id == filters.model_set_id)
+        if filters.dataset_id is not None:
+            query = query.join(Pose, Pose.id == Detection.pose_id).where(
+                Pose.dataset_id == filters.dataset_id
+            )
+        return query
+
+    total = session.scalar(narrowed(select(func.count()).select_from(Detection))) or 0
+    if filters.unreviewed_by is not None:
+        judged = (
+            select(func.count())
+            .select_from(Review)
+            .join(Detection, Detection.id == Review.detection_id)
+            .where(Review.user_id == filters.unreviewed_by)
+        )
+        total -= session.scalar(narrowed(judged)) or 0
+    return total
+
+
 def _count(session: Session, filters: QueueFilter, before: Cursor | None = None) -> int:
     """The length of the queue (of the part of it before ``before``)."""
+    if before is None:
+        tallied = _tally(session, filters)
+        if tallied is not None:
+            return tallied
     if filters.metric_ranges:
         query = _ids_query(filters, Detection.metrics)
         if before is not None:
@@ -450,12 +488,22 @@ def _carry_over_notes(
             unjudged.append(d)
     if not unjudged:
         return notes
-    own = select(Review.detection_id).where(Review.carried_from_detection_id.is_(None))
+    # Two lookups by index, the poses' detections then which of them have verdicts of their
+    # own, so that no plan starts from the whole review table (nor needs fresh statistics).
     twins: dict[tuple[int, str], list[Detection]] = defaultdict(list)
     for chunk in _chunks([d.pose_id for d in unjudged]):
-        query = select(Detection).where(Detection.pose_id.in_(chunk), Detection.id.in_(own))
-        for other in session.scalars(query):
-            twins[(other.pose_id, other.fiducial)].append(other)
+        candidates = {
+            o.id: o for o in session.scalars(select(Detection).where(Detection.pose_id.in_(chunk)))
+        }
+        for ids in _chunks(list(candidates)):
+            judged = select(Review.detection_id).where(
+                Review.detection_id.in_(ids), Review.carried_from_detection_id.is_(None)
+            )
+            for other_id in set(session.scalars(judged)):
+                other = candidates[other_id]
+                twins[(other.pose_id, other.fiducial)].append(other)
+    for group in twins.values():
+        group.sort(key=lambda o: o.id)
     missing = {o.model_set_id for group in twins.values() for o in group} - set(model_sets)
     if missing:
         names = select(CameraModelSet.id, CameraModelSet.name, CameraModelSet.version)
@@ -512,7 +560,12 @@ def _context(session: Session, detections: Sequence[Detection]) -> _Context:
     )
 
 
-def _out(detection: Detection, user: User, context: _Context) -> DetectionOut:
+_RESIDUAL_FIELDS = tuple(ResidualOut.model_fields)
+_OUTS = TypeAdapter(list[DetectionOut])
+
+
+def _out(detection: Detection, user: User, context: _Context) -> dict[str, Any]:
+    """The fields of the detection's :class:`DetectionOut`, checked with the page's others."""
     reviews = context.reviews.get(detection.id, [])
     count = len(reviews)
     mine = next((r for r in reviews if r.user_id == user.id), None)
@@ -525,7 +578,7 @@ def _out(detection: Detection, user: User, context: _Context) -> DetectionOut:
     model_set, version = context.model_sets.get(detection.model_set_id, ("", 1))
     checks = metric_checks(detection.metrics or {}, shipped_rule())
     note = context.notes.get(detection.id, "")
-    return DetectionOut(
+    return dict(
         id=detection.id,
         pose_id=detection.pose_id,
         model_set_id=detection.model_set_id,
@@ -552,7 +605,9 @@ def _out(detection: Detection, user: User, context: _Context) -> DetectionOut:
         verdict_count=count,
         has_score_map_left=detection.score_map_left_path is not None,
         has_score_map_right=detection.score_map_right_path is not None,
-        residual=None if residual is None else ResidualOut.model_validate(residual),
+        residual=None
+        if residual is None
+        else {name: getattr(residual, name) for name in _RESIDUAL_FIELDS},
         my_verdict=None if mine is None else mine.verdict,
         reviews=[review_out(r) for r in visible] if visible else None,
         rig=rig,
@@ -571,7 +626,8 @@ def detection_outs(
     if not detections:
         return []
     context = _context(session, detections)
-    return [_out(d, user, context) for d in detections]
+    # One validation of the whole page (in pydantic's core), not one per row and nested model.
+    return _OUTS.validate_python([_out(d, user, context) for d in detections])
 
 
 def detection_out(*, session: Session, detection: Detection, user: User) -> DetectionOut:
