@@ -24,6 +24,7 @@ from typing import Any
 
 from sqlalchemy import (
     JSON,
+    BigInteger,
     Boolean,
     DateTime,
     Float,
@@ -46,6 +47,7 @@ __all__ = [
     "Base",
     "CameraModel",
     "CameraModelSet",
+    "DataVersion",
     "Dataset",
     "DatasetModelSet",
     "Detection",
@@ -275,6 +277,18 @@ class Detection(Base):
         Index("ix_detection_queue", "suspicion_tier", "suspicion_key", "id"),
         Index(
             "ix_detection_model_set_queue", "model_set_id", "suspicion_tier", "suspicion_key", "id"
+        ),
+        # What the dashboard's counts read of a model set's detections, without their rows.
+        Index(
+            "ix_detection_pair",
+            "model_set_id",
+            "pose_id",
+            "ok",
+            "auto_verdict",
+            "consensus",
+            "verdict_count",
+            "near_boundary",
+            "suspicion_tier",
         ),
     )
 
@@ -555,3 +569,19 @@ class JobFailure(Base):
     item: Mapped[str] = mapped_column(String(200))
     reason: Mapped[str] = mapped_column(Text)
     created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+
+
+class DataVersion(Base):
+    """A counter that every committed write of one kind of data raises by one.
+
+    ``detections``: datasets, poses, detections, residuals and the links of datasets to model
+    sets;
+    ``reviews``: reviews, adjudications, review policies, consensus states and user names.
+    Figures computed from that data may be kept while the counters they were read under stand
+    (:mod:`app.services.versions`).
+    """
+
+    __tablename__ = "data_version"
+
+    name: Mapped[str] = mapped_column(String(32), primary_key=True)
+    value: Mapped[int] = mapped_column(BigInteger, default=0)

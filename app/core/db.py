@@ -71,7 +71,10 @@ def make_engine(url: str, *, pool_size: int = 5, pool_timeout_s: float = 10.0) -
 
 
 def make_session_factory(engine: Engine) -> sessionmaker[Session]:
-    """Sessions that keep loaded objects usable after commit."""
+    """Sessions that keep loaded objects usable after commit (and that raise the data
+    versions of what they write, :mod:`app.services.versions`)."""
+    import app.services.versions  # noqa: F401 - registers the sessions' write hooks
+
     return sessionmaker(bind=engine, expire_on_commit=False)
 
 

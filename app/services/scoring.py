@@ -26,6 +26,7 @@ from app.core.jsonready import json_ready
 from app.models import Adjudication, Dataset, Detection, Pose, User
 from app.services.audit import sees_all
 from app.services.judgement import pair_states, pair_verdicts
+from app.services.versions import FigureCache, current
 from kvres_core.review.scoring import (
     KappaResult,
     ScoreRecord,
@@ -35,7 +36,10 @@ from kvres_core.review.scoring import (
     score_tables,
 )
 
-__all__ = ["score_records", "scoring_report"]
+__all__ = ["SCORING", "score_records", "scoring_report"]
+
+SCORING = FigureCache(maxsize=8)
+"""The reports' figures per dataset and model set, and the states per user, by data version."""
 
 
 def score_records(
@@ -71,10 +75,41 @@ def _kappa(result: KappaResult) -> dict[str, Any]:
     return dict(json_ready(dataclasses.asdict(result)))
 
 
+def _figures(session: Session, dataset: Dataset, model_set_id: int) -> dict[str, Any]:
+    """What the report shows whoever asks: the tables, the agreement, the disagreements."""
+    records, poses = score_records(session=session, dataset=dataset, model_set_id=model_set_id)
+    reviewers = sorted({name for r in records for name in r.verdicts})
+    truth = _adjudicated(session, dataset.id, model_set_id)
+    agreement = None
+    if len(reviewers) >= 2:
+        matrix = agreement_matrix(records, n_boot=500)
+        agreement = {
+            "reviewers": list(matrix.reviewers),
+            "pairs": [
+                {"a": a, "b": b, **_kappa(result)} for (a, b), result in matrix.pairs.items()
+            ],
+            "overall": _kappa(matrix.overall),
+        }
+    listed = disagreements(records)
+    return {
+        "adjudicated": len(truth),
+        "consensus": _table(score_tables(records, truth=truth)),
+        "reviewers": reviewers,
+        "per_reviewer": [_table(score_tables(records, reviewer=name)) for name in reviewers],
+        "agreement": agreement,
+        "disagreements": listed,
+        "poses": {int(d.pose_id): poses[int(d.pose_id)] for d in listed},  # type: ignore[call-overload]
+    }
+
+
 def scoring_report(
     *, session: Session, dataset: Dataset, model_set_id: int, user: User
 ) -> dict[str, Any]:
     """Tables 1 and 2 by consensus and per reviewer, agreement, and the disagreements.
+
+    The figures and the states of the disagreements are kept (:data:`SCORING`) under the data
+    versions read first (:mod:`app.services.versions`): computed again after any write of
+    detections or reviews, the states also per user.
 
     Returns
     -------
@@ -84,38 +119,34 @@ def scoring_report(
         with ``low``/``high``; ``overall``: Fleiss' kappa), ``disagreements`` (most contested
         first, with the detection id to open).
     """
-    records, poses = score_records(session=session, dataset=dataset, model_set_id=model_set_id)
-    reviewers = sorted({name for r in records for name in r.verdicts})
-    truth = _adjudicated(session, dataset.id, model_set_id)
+    versions = current(session)
+    pair = (versions, dataset.id, model_set_id)
+    figures = SCORING.get(("figures", *pair), lambda: _figures(session, dataset, model_set_id))
+    listed = figures["disagreements"]
+    states = (
+        SCORING.get(
+            ("states", *pair, user.id),
+            lambda: pair_states(
+                session=session, dataset_id=dataset.id, model_set_id=model_set_id, user=user
+            ),
+        )
+        if listed
+        else {}
+    )
     report: dict[str, Any] = {
         "dataset_id": dataset.id,
         "model_set_id": model_set_id,
         "can_adjudicate": sees_all(user),
-        "adjudicated": len(truth),
-        "consensus": _table(score_tables(records, truth=truth)),
-        "reviewers": reviewers,
-        "per_reviewer": [_table(score_tables(records, reviewer=name)) for name in reviewers],
-        "agreement": None,
+        "adjudicated": figures["adjudicated"],
+        "consensus": figures["consensus"],
+        "reviewers": figures["reviewers"],
+        "per_reviewer": figures["per_reviewer"],
+        "agreement": figures["agreement"],
         "disagreements": [],
     }
-    if len(reviewers) >= 2:
-        matrix = agreement_matrix(records, n_boot=500)
-        report["agreement"] = {
-            "reviewers": list(matrix.reviewers),
-            "pairs": [
-                {"a": a, "b": b, **_kappa(result)} for (a, b), result in matrix.pairs.items()
-            ],
-            "overall": _kappa(matrix.overall),
-        }
-    listed = disagreements(records)
-    states = (
-        pair_states(session=session, dataset_id=dataset.id, model_set_id=model_set_id, user=user)
-        if listed
-        else {}
-    )
     for d in listed:
-        detection_id = int(d.pose_id)  # type: ignore[call-overload]
-        pose_key, sol = poses[detection_id]
+        detection_id = int(d.pose_id)
+        pose_key, sol = figures["poses"][detection_id]
         may_see = sees_all(user) or user.username in d.verdicts
         report["disagreements"].append(
             {

@@ -8,8 +8,14 @@ user (each a link to the queue with that filter).
 Every figure is an aggregate query per pair: counts and means in SQL, the median and p95
 by ``percentile_cont`` on PostgreSQL and by the ordered row at the percentile's rank on other
 databases (linear interpolation, as :func:`kvres_core.geometry.residuals.summarize`). The review
-counts apply the queue's rule (:mod:`app.services.detections`) to one streamed query of the
-candidates; only the boundary test of a rejected detection reads its ``metrics`` in Python.
+counts are one more aggregate, over the queue's stored columns (``verdict_count``,
+``suspicion_tier``, ``near_boundary``, ``consensus``: :mod:`app.services.suspicion`), read from
+the covering index ``ix_detection_pair``.
+
+Figures are kept in :data:`FIGURES` under the data versions they depend on
+(:mod:`app.services.versions`): the pose counts, the pairs with detections, and each pair's
+detection counts and residual summary under the ``detections`` version (they do not change
+with verdicts); the review counts, per user, under both versions.
 """
 
 from __future__ import annotations
@@ -17,8 +23,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from sqlalchemy import Select, and_, case, func, or_, select
-from sqlalchemy.orm import Session, aliased
+from sqlalchemy import Select, case, exists, func, or_, select, true
+from sqlalchemy.orm import Session
 
 from app.models import (
     CameraModelSet,
@@ -31,12 +37,13 @@ from app.models import (
     Rig,
     User,
 )
-from app.services.consensus import Policy, policy_of
-from app.services.detections import BOUNDARY_FRACTION, acceptance_margin, shipped_rule
+from app.services.consensus import policy_of
+from app.services.versions import FigureCache, Versions, current
 
-__all__ = ["dashboard_summary", "residual_summary", "review_counts", "summarize_values"]
+__all__ = ["FIGURES", "dashboard_summary", "residual_summary", "review_counts", "summarize_values"]
 
-_STREAM_ROWS = 2000
+FIGURES = FigureCache(maxsize=64)
+"""The pairs' detection counts and residual summaries (and the trend's panels), by data version."""
 
 
 def _number(value: Any) -> Any:
@@ -66,7 +73,10 @@ def _ranked_values(
     x = sub.c[0]
     ranks = [q * (n - 1) for q in quantiles]
     wanted = sorted({r for rank in ranks for r in (math.floor(rank), math.ceil(rank))})
-    numbered = select(x.label("x"), (func.row_number().over(order_by=x) - 1).label("rank"))
+    # Ordered by ``x + 0``: an index on the lengths alone would order them, but reading every
+    # row through it costs more than sorting the pair's lengths read from the covering indexes.
+    order = func.row_number().over(order_by=x + 0.0)
+    numbered = select(x.label("x"), (order - 1).label("rank"))
     inner = numbered.subquery()
     rows = session.execute(select(inner.c.rank, inner.c.x).where(inner.c.rank.in_(wanted)))
     at = {int(rank): value for rank, value in rows}
@@ -154,83 +164,73 @@ def _detection_counts(session: Session, dataset_id: int, model_set_id: int) -> t
     return int(n or 0), int(found or 0), int(auto or 0)
 
 
-def _queue_candidates(
-    dataset_id: int, model_set_id: int, policy: Policy, user_id: int
-) -> Select[Any]:
-    """The pair's detections that may need verdicts, with what the queue's rule reads."""
-    verdicts = (
-        select(func.count())
-        .where(Review.detection_id == Detection.id)
-        .correlate(Detection)
-        .scalar_subquery()
-    )
-    mine = aliased(Review)
-    rejected = Detection.auto_verdict == "rejected"
-    over = func.coalesce(Residual.over_spec, False)
-    reasons: list[Any] = [verdicts > 0]
+def review_counts(
+    *, session: Session, dataset_id: int, model_set_id: int, user: User
+) -> dict[str, int]:
+    """The pair's queue length, over spec and near the boundary in it, and the user's share.
+
+    One aggregate over the stored queue columns (:mod:`app.services.suspicion`): a detection
+    is in the queue when it is not adjudicated, has fewer than the policy's required verdicts
+    and has one already, or the policy reviews every detection, or it is over the spec
+    (``suspicion_tier`` 0) and the policy reviews those, or it is ``near_boundary`` and the
+    policy reviews those. ``mine``: those the user has not reviewed.
+    """
+    policy = policy_of(session=session, dataset_id=dataset_id)
+    reasons: list[Any] = [Detection.verdict_count > 0]
     if policy.review_all:
-        reasons.append(True)
+        reasons.append(true())
     if policy.review_over_spec:
-        reasons.append(Residual.over_spec.is_(True))
+        reasons.append(Detection.suspicion_tier == 0)
     if policy.review_near_boundary:
-        reasons.append(rejected)
-    return (
+        reasons.append(Detection.near_boundary)
+    judged = exists().where(Review.detection_id == Detection.id, Review.user_id == user.id)
+    queue, over, near, mine = session.execute(
         select(
-            verdicts,
-            over,
-            case((rejected, Detection.metrics)),
-            mine.id.is_not(None),
+            func.count(),
+            func.sum(case((Detection.suspicion_tier == 0, 1), else_=0)),
+            func.sum(case((Detection.near_boundary, 1), else_=0)),
+            func.sum(case((judged, 0), else_=1)),
         )
+        .select_from(Detection)
         .join(Pose, Pose.id == Detection.pose_id)
-        .outerjoin(Residual, Residual.detection_id == Detection.id)
-        .outerjoin(mine, and_(mine.detection_id == Detection.id, mine.user_id == user_id))
         .where(
             Pose.dataset_id == dataset_id,
             Detection.model_set_id == model_set_id,
             Detection.consensus.not_like("adjudicated_%"),
-            verdicts < policy.required_verdicts,
+            Detection.verdict_count < policy.required_verdicts,
             or_(*reasons),
         )
+    ).one()
+    return {
+        "queue": int(queue or 0),
+        "over_spec": int(over or 0),
+        "near_boundary": int(near or 0),
+        "mine": int(mine or 0),
+    }
+
+
+def _pair_figures(session: Session, dataset: Dataset, model_set_id: int) -> dict[str, Any]:
+    """What the pair's detections and residuals give, whoever asks."""
+    detections, found, accepted = _detection_counts(session, dataset.id, model_set_id)
+    summary = residual_summary(
+        session=session, dataset_id=dataset.id, model_set_id=model_set_id, spec_mm=dataset.spec_mm
     )
-
-
-def review_counts(
-    *, session: Session, dataset_id: int, model_set_id: int, user: User
-) -> dict[str, int]:
-    """The pair's queue length, over spec and near the boundary in it, and the user's share."""
-    policy = policy_of(session=session, dataset_id=dataset_id)
-    rule = shipped_rule()
-    out = {"queue": 0, "over_spec": 0, "near_boundary": 0, "mine": 0}
-    query = _queue_candidates(dataset_id, model_set_id, policy, user.id)
-    for count, over, metrics, judged in session.execute(
-        query.execution_options(yield_per=_STREAM_ROWS)
-    ):
-        near = False
-        if metrics is not None:
-            margin = acceptance_margin(metrics or {}, rule)
-            near = margin is None or margin >= -BOUNDARY_FRACTION
-        wanted = (
-            count > 0
-            or policy.review_all
-            or (policy.review_over_spec and bool(over))
-            or (policy.review_near_boundary and near)
-        )
-        if not wanted:
-            continue
-        out["queue"] += 1
-        out["over_spec"] += int(bool(over))
-        out["near_boundary"] += int(near)
-        out["mine"] += int(not judged)
-    return out
+    return {"counts": (detections, found, accepted), "summary": summary}
 
 
 def _pair_summary(
-    session: Session, dataset: Dataset, model_set: CameraModelSet, user: User
+    session: Session,
+    dataset: Dataset,
+    model_set: CameraModelSet,
+    user: User,
+    versions: Versions,
 ) -> dict[str, Any]:
-    detections, found, accepted = _detection_counts(session, dataset.id, model_set.id)
-    summary = residual_summary(
-        session=session, dataset_id=dataset.id, model_set_id=model_set.id, spec_mm=dataset.spec_mm
-    )
+    # Kept while no detection, residual or pose was written (the review counts change with
+    # every verdict and are counted each time).
+    key = ("pair", *versions.of_detections(), dataset.id, model_set.id, dataset.spec_mm)
+    figures = FIGURES.get(key, lambda: _pair_figures(session, dataset, model_set.id))
+    detections, found, accepted = figures["counts"]
+    summary = figures["summary"]
     return {
         "dataset_id": dataset.id,
         "dataset": dataset.name,
@@ -240,22 +240,43 @@ def _pair_summary(
         "found": found,
         "accepted": accepted,
         "summary": {k: _number(v) for k, v in summary.items()},
-        "review": review_counts(
-            session=session, dataset_id=dataset.id, model_set_id=model_set.id, user=user
+        # Kept until the next write of either kind (a verdict, an undo, a new detection).
+        "review": FIGURES.get(
+            ("review", versions, dataset.id, model_set.id, user.id),
+            lambda: review_counts(
+                session=session, dataset_id=dataset.id, model_set_id=model_set.id, user=user
+            ),
         ),
     }
 
 
-def dashboard_summary(*, session: Session, user: User) -> dict[str, Any]:
-    """Rigs, datasets (with pose counts), model sets and the per-pair figures."""
-    rigs = list(session.scalars(select(Rig).order_by(Rig.name)))
-    datasets = list(session.scalars(select(Dataset).order_by(Dataset.name)))
+def _catalogue(session: Session) -> tuple[dict[int, int], frozenset[tuple[int, int]]]:
+    """The poses per dataset, and the (dataset, model set) pairs with detections."""
     pose_counts: dict[int, int] = {
         dataset_id: count
         for dataset_id, count in session.execute(
             select(Pose.dataset_id, func.count(Pose.id)).group_by(Pose.dataset_id)
         )
     }
+    detected = frozenset(
+        (dataset_id, model_set_id)
+        for dataset_id, model_set_id in session.execute(
+            select(Pose.dataset_id, Detection.model_set_id)
+            .join(Pose, Pose.id == Detection.pose_id)
+            .distinct()
+        )
+    )
+    return pose_counts, detected
+
+
+def dashboard_summary(*, session: Session, user: User) -> dict[str, Any]:
+    """Rigs, datasets (with pose counts), model sets and the per-pair figures."""
+    versions = current(session)
+    rigs = list(session.scalars(select(Rig).order_by(Rig.name)))
+    datasets = list(session.scalars(select(Dataset).order_by(Dataset.name)))
+    pose_counts, detected = FIGURES.get(
+        ("catalogue", *versions.of_detections()), lambda: _catalogue(session)
+    )
     links = [
         (dataset_id, model_set_id)
         for dataset_id, model_set_id in session.execute(
@@ -263,17 +284,9 @@ def dashboard_summary(*, session: Session, user: User) -> dict[str, Any]:
         )
     ]
     model_sets = {m.id: m for m in session.scalars(select(CameraModelSet))}
-    detected = {
-        (dataset_id, model_set_id)
-        for dataset_id, model_set_id in session.execute(
-            select(Pose.dataset_id, Detection.model_set_id)
-            .join(Pose, Pose.id == Detection.pose_id)
-            .distinct()
-        )
-    }
     by_id = {d.id: d for d in datasets}
     pairs = [
-        _pair_summary(session, by_id[dataset_id], model_sets[model_set_id], user)
+        _pair_summary(session, by_id[dataset_id], model_sets[model_set_id], user, versions)
         for dataset_id, model_set_id in sorted(links)
         if (dataset_id, model_set_id) in detected
     ]

@@ -10,6 +10,10 @@ Above ``max_points`` points a panel is **binned** on the server: ``points`` is e
 are over the spec and how many were rejected (one GROUP BY). Every point stays reachable:
 asking again with a narrower sol range (``sol_min``/``sol_max``) returns the raw points once
 the range holds no more than ``max_points``.
+
+A panel's size, bins and summary are kept (:data:`app.services.summary.FIGURES`) under the
+``detections`` data version (:mod:`app.services.versions`); its points, coloured by what the
+user may see of the reviews, are read each time.
 """
 
 from __future__ import annotations
@@ -24,7 +28,8 @@ from sqlalchemy.orm import Session
 from app.models import CameraModelSet, Dataset, Detection, Pose, Residual, Rig, User
 from app.services.consensus import visible_consensus
 from app.services.judgement import judged_by
-from app.services.summary import summarize_values
+from app.services.summary import FIGURES, summarize_values
+from app.services.versions import Versions, current
 from kvres_core.geometry.residuals import DEFAULT_SPEC_MM
 
 __all__ = ["DEFAULT_MAX_POINTS", "TrendFilter", "residual_trend"]
@@ -135,6 +140,27 @@ def _bins(
     ]
 
 
+def _panel_figures(
+    session: Session, model_set_id: int, f: TrendFilter, spec_mm: float, max_points: int
+) -> dict[str, Any]:
+    """What the panel shows whoever asks: its size, sol range, bins (when binned), summary."""
+    n, sol_lo, sol_hi = session.execute(
+        _filtered(select(func.count(), func.min(Pose.sol), func.max(Pose.sol)), model_set_id, f)
+    ).one()
+    binned = n > max_points
+    return {
+        "n": n,
+        "sol_lo": sol_lo,
+        "sol_hi": sol_hi,
+        "bins": _bins(session, model_set_id, f, spec_mm, (sol_lo, sol_hi)) if binned else [],
+        "summary": summarize_values(
+            session=session,
+            values=_filtered(select(Residual.residual_mm), model_set_id, f),
+            spec_mm=spec_mm,
+        ),
+    }
+
+
 def _panel(
     session: Session,
     model_set: CameraModelSet,
@@ -142,10 +168,13 @@ def _panel(
     user: User,
     spec_mm: float,
     max_points: int,
+    versions: Versions,
 ) -> dict[str, Any]:
-    n, sol_lo, sol_hi = session.execute(
-        _filtered(select(func.count(), func.min(Pose.sol), func.max(Pose.sol)), model_set.id, f)
-    ).one()
+    key = ("trend", *versions.of_detections(), model_set.id, f, spec_mm, max_points)
+    figures = FIGURES.get(
+        key, lambda: _panel_figures(session, model_set.id, f, spec_mm, max_points)
+    )
+    n, sol_lo, sol_hi = figures["n"], figures["sol_lo"], figures["sol_hi"]
     binned = n > max_points
     rig = session.get(Rig, model_set.rig_id)
     return {
@@ -159,12 +188,8 @@ def _panel(
         "binned": binned,
         "sol_range": [sol_lo, sol_hi] if n else None,
         "points": [] if binned else _points(session, model_set.id, f, user),
-        "bins": _bins(session, model_set.id, f, spec_mm, (sol_lo, sol_hi)) if binned else [],
-        "summary": summarize_values(
-            session=session,
-            values=_filtered(select(Residual.residual_mm), model_set.id, f),
-            spec_mm=spec_mm,
-        ),
+        "bins": figures["bins"],
+        "summary": dict(figures["summary"]),
     }
 
 
@@ -192,9 +217,10 @@ def residual_trend(
     if f.dataset_id is not None:
         dataset = session.get(Dataset, f.dataset_id)
         spec_mm = dataset.spec_mm if dataset is not None else spec_mm
+    versions = current(session)
     panels = []
     for model_set_id in model_set_ids:
         model_set = session.get(CameraModelSet, model_set_id)
         if model_set is not None:
-            panels.append(_panel(session, model_set, f, user, spec_mm, max_points))
+            panels.append(_panel(session, model_set, f, user, spec_mm, max_points, versions))
     return {"spec_mm": spec_mm, "max_points": max_points, "panels": panels}
