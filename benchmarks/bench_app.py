@@ -15,7 +15,8 @@ summary, scoring, verdict (POST of a review). Detail, overlays and verdict take 
 detection each time.
 
 Printed per database: p50 / p95 / p99 in ms per endpoint and concurrency, and the server's
-peak RSS. A request answered with an error is timed and counted (``errors``), not retried.
+peak RSS. A request answered with an error, or not answered within ``--timeout`` seconds, is
+timed and counted (``errors``), not retried.
 ``--json FILE`` writes the same figures (each cell also has ``errors``):
 ``{"poses": N, "databases": {"sqlite": {"rss_mb": .., "endpoints": {NAME: {"c1": {"p50_ms": ..,
 "p95_ms": .., "p99_ms": ..}, "c8": {...}}}}, "postgresql": {...}}}``.
@@ -326,7 +327,11 @@ def measure(
                 with lock:
                     k = next(counter)
                 t0 = time.perf_counter()
-                response = calls[name](clients[i % len(clients)], k)
+                try:
+                    response = calls[name](clients[i % len(clients)], k)
+                except httpx.HTTPError as exc:  # a timeout: timed and counted, not fatal
+                    errors.append(f"{name}: {type(exc).__name__}: {exc}")
+                    return time.perf_counter() - t0
                 elapsed = time.perf_counter() - t0
                 if response.status_code >= 400:
                     errors.append(f"{name}: HTTP {response.status_code}: {response.text[:120]}")

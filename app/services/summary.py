@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from sqlalchemy import Select, case, exists, func, or_, select, true
+from sqlalchemy import Select, case, exists, func, literal_column, or_, select, true
 from sqlalchemy.orm import Session
 
 from app.models import (
@@ -184,12 +184,17 @@ def review_counts(
     if policy.review_near_boundary:
         reasons.append(Detection.near_boundary)
     judged = exists().where(Review.detection_id == Detection.id, Review.user_id == user.id)
+    one = literal_column("1")  # not a bound parameter: the statement's parameters stay few
+
+    def counted(condition: Any) -> Any:
+        return func.count(case((condition, one)))
+
     queue, over, near, mine = session.execute(
         select(
             func.count(),
-            func.sum(case((Detection.suspicion_tier == 0, 1), else_=0)),
-            func.sum(case((Detection.near_boundary, 1), else_=0)),
-            func.sum(case((judged, 0), else_=1)),
+            counted(Detection.suspicion_tier == 0),
+            counted(Detection.near_boundary),
+            counted(~judged),
         )
         .select_from(Detection)
         .join(Pose, Pose.id == Detection.pose_id)

@@ -6,20 +6,21 @@ every committed transaction that wrote their kind of data:
 ``detections``
     datasets, poses, detections, residuals, the links of datasets to model sets;
 ``reviews``
-    reviews, adjudications, review policies, users (names), and the consensus states and
-    verdict counts of detections.
+    reviews, adjudications, review policies, users (names, roles), and the consensus states
+    and verdict counts of detections.
 
-A session notes what it writes, whether through the ORM (objects flushed) or by ORM-enabled
-statements (``session.execute(insert(Detection) ...)``, :func:`app.core.db.upsert`,
-``update(Detection)``), and raises the counters just before it commits: the version rows are
-the last rows a transaction locks, so they cannot close a lock cycle with the data rows. A
-rolled-back transaction raises nothing.
+A session notes what it writes, whether through the ORM (objects flushed) or by statements it
+runs (``session.execute(insert(Detection) ...)``, :func:`app.core.db.upsert`,
+``update(Detection)``, inserts into the tables in bulk), and raises the counters just before
+it commits: the version rows are the last rows a transaction locks, so they cannot close a
+lock cycle with the data rows. A rolled-back transaction raises nothing.
 
 :class:`FigureCache` keeps computed figures under a key that includes the versions read
 (:func:`current`) before the figures' own queries: a figure is reused only while no write of
-its kind was committed since. Writes by plain Core statements on tables (not ORM entities) are
-not seen: only the queue's rank columns are written that way (:mod:`app.services.suspicion`),
-and no kept figure reads them.
+its kind was committed since. Statements run on a connection, not through a session, are not
+seen: only the queue's rank columns and verdict counts are written that way, by the
+migrations' and the bulk loaders' backfill (:mod:`app.services.suspicion`), before any figure
+is read.
 """
 
 from __future__ import annotations
@@ -61,6 +62,7 @@ _OF: dict[type[Any], str] = {
     ReviewPolicy: "reviews",
     User: "reviews",
 }
+_OF_TABLE: dict[str | None, str] = {cls.__tablename__: kind for cls, kind in _OF.items()}
 # Columns of ``detection`` that follow the reviews, not the detector.
 _REVIEW_COLUMNS = frozenset({"consensus", "verdict_count"})
 _RANK_COLUMNS = frozenset({"suspicion_tier", "suspicion_key", "near_boundary"})
@@ -124,11 +126,11 @@ def _kind_of_detection_change(columns: set[str]) -> set[str]:
 
 
 def _statement_kinds(state: ORMExecuteState) -> set[str]:
-    mapper = state.bind_mapper
-    kind = _OF.get(mapper.class_) if mapper is not None else None
+    table = getattr(state.statement, "table", None)
+    kind = _OF_TABLE.get(getattr(table, "name", None))
     if kind is None:
         return set()
-    if mapper is not None and mapper.class_ is Detection and state.is_update:
+    if getattr(table, "name", None) == Detection.__tablename__ and state.is_update:
         values = getattr(state.statement, "_values", None)
         if values:
             return _kind_of_detection_change({str(getattr(k, "key", k)) for k in values})
@@ -138,7 +140,8 @@ def _statement_kinds(state: ORMExecuteState) -> set[str]:
 
 @event.listens_for(Session, "do_orm_execute")
 def _on_statement(state: ORMExecuteState) -> None:
-    """Note the kinds an ORM-enabled INSERT, UPDATE or DELETE writes."""
+    """Note the kinds an INSERT, UPDATE or DELETE run by the session writes (ORM-enabled or
+    on a table)."""
     if state.is_insert or state.is_update or state.is_delete:
         _note(state.session, _statement_kinds(state))
 

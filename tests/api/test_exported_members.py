@@ -68,6 +68,7 @@ MODULES = [
     "app.services.trend",
     "app.services.queue_checks",
     "app.services.suspicion",
+    "app.services.versions",
     "app.services.simulate",
     "app.web.api_docs",
     "app.web.pages",
