@@ -126,9 +126,7 @@ def scoring_report(
     states = (
         SCORING.get(
             ("states", *pair, user.id),
-            lambda: pair_states(
-                session=session, dataset_id=dataset.id, model_set_id=model_set_id, user=user
-            ),
+            lambda: _listed_states(session, dataset.id, model_set_id, user, listed),
         )
         if listed
         else {}
@@ -168,6 +166,16 @@ def scoring_report(
             }
         )
     return report
+
+
+def _listed_states(
+    session: Session, dataset_id: int, model_set_id: int, user: User, listed: list[Any]
+) -> dict[int, str]:
+    """The states of the listed disagreements as ``user`` may see them (only theirs kept)."""
+    states = pair_states(
+        session=session, dataset_id=dataset_id, model_set_id=model_set_id, user=user
+    )
+    return {int(d.pose_id): states[int(d.pose_id)] for d in listed}
 
 
 def _adjudicated(session: Session, dataset_id: int, model_set_id: int) -> dict[Any, str]:
