@@ -12,7 +12,10 @@ once (c8), logged in as a reviewer:
 
 queue (``/detections?queue=true&mine_unreviewed=true&limit=500``), detail, overlays, trend,
 summary, scoring, verdict (POST of a review). Detail, overlays and verdict take a different
-detection each time.
+detection each time. The server keeps the summary's, trend's and scoring's figures until the
+next write (app/services/versions.py), so their first request computes and the others read
+what was kept; ``--endpoint summary_after_verdict`` / ``scoring_after_verdict`` time them
+right after an (untimed) verdict instead, each request computing again.
 
 Printed per database: p50 / p95 / p99 in ms per endpoint and concurrency, and the server's
 peak RSS. A request answered with an error, or not answered within ``--timeout`` seconds, is
@@ -64,6 +67,9 @@ from app.services.users import create_user
 ROOT = Path(__file__).resolve().parents[1]
 PASSWORD = "bench-password-123"
 ENDPOINTS = ("queue", "detail", "overlays", "trend", "summary", "scoring", "verdict")
+AFTER_VERDICT = ("summary_after_verdict", "scoring_after_verdict")
+"""Asked only with ``--endpoint``: the summary or scoring right after a verdict (not timed),
+which makes the server compute again what it kept from the previous request."""
 _CHUNK = 5000
 
 
@@ -257,6 +263,18 @@ class PeakRss:
         self._thread.join()
 
 
+def _before(ids: dict[str, Any]) -> dict[str, Callable[[httpx.Client, int], httpx.Response]]:
+    """What runs untimed before each request of an endpoint: a verdict for the
+    ``*_after_verdict`` ones."""
+    detections = ids["detection_ids"]
+
+    def verdict(c: httpx.Client, k: int) -> httpx.Response:
+        detection = int(detections[(k * 104729 + 17) % len(detections)])
+        return c.post(f"/api/v1/detections/{detection}/reviews", json={"verdict": "unsure"})
+
+    return {name: verdict for name in AFTER_VERDICT}
+
+
 def _requests(ids: dict[str, Any]) -> dict[str, Callable[[httpx.Client, int], httpx.Response]]:
     detections = ids["detection_ids"]
     ms, ds = ids["model_set_id"], ids["dataset_id"]
@@ -277,6 +295,10 @@ def _requests(ids: dict[str, Any]) -> dict[str, Callable[[httpx.Client, int], ht
         ),
         "verdict": lambda c, k: c.post(
             f"/api/v1/detections/{pick(k + 1_000_003)}/reviews", json={"verdict": "found"}
+        ),
+        "summary_after_verdict": lambda c, k: c.get("/api/v1/summary"),
+        "scoring_after_verdict": lambda c, k: c.get(
+            f"/api/v1/datasets/{ds}/scoring", params={"model_set_id": ms}
         ),
     }
 
@@ -305,6 +327,7 @@ def measure(
         cookies = first.cookies
         headers = {CSRF_HEADER: login.json()["csrf_token"]}
     calls = _requests(ids)
+    before = _before(ids)
     out: dict[str, Any] = {}
     counter = iter(range(10**9))
     lock = threading.Lock()
@@ -326,6 +349,9 @@ def measure(
             ) -> float:
                 with lock:
                     k = next(counter)
+                if name in before:
+                    with contextlib.suppress(httpx.HTTPError):
+                        before[name](clients[i % len(clients)], k)
                 t0 = time.perf_counter()
                 try:
                     response = calls[name](clients[i % len(clients)], k)
@@ -385,7 +411,10 @@ def main() -> None:
     parser.add_argument("--timeout", type=float, default=300.0, help="seconds per request")
     parser.add_argument("--json", help="write the figures to this file")
     parser.add_argument(
-        "--endpoint", choices=ENDPOINTS, action="append", help="only these (default: all)"
+        "--endpoint",
+        choices=ENDPOINTS + AFTER_VERDICT,
+        action="append",
+        help="only these (default: the seven of the issue)",
     )
     args = parser.parse_args()
     names = tuple(args.endpoint or ENDPOINTS)
