@@ -184,7 +184,7 @@ def review_counts(
     if policy.review_near_boundary:
         reasons.append(Detection.near_boundary)
     judged = exists().where(Review.detection_id == Detection.id, Review.user_id == user.id)
-    one = literal_column("1")  # not a bound parameter: the statement's parameters stay few
+    one: Any = literal_column("1")  # not a bound parameter: the statement's parameters stay few
 
     def counted(condition: Any) -> Any:
         return func.count(case((condition, one)))

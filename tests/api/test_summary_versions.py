@@ -233,7 +233,9 @@ def test_versions_rise_with_committed_writes_of_their_kind(
         unreviewed = select(Detection.id).where(Detection.verdict_count == 0)
         detection_id = session.scalars(unreviewed.limit(1)).one()
     with factory() as session:  # a verdict: reviews only
-        session.add(Review(detection_id=detection_id, user_id=rows.reviewer_ids[2], verdict="found"))
+        session.add(
+            Review(detection_id=detection_id, user_id=rows.reviewer_ids[2], verdict="found")
+        )
         session.commit()
         after_review = current(session)
     assert after_review.detections == start.detections
