@@ -12,7 +12,7 @@ from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
-from sqlalchemy import func, insert, select, update
+from sqlalchemy import func, insert, select, text, update
 from sqlalchemy.orm import Session
 
 from app.core.db import upsert
@@ -115,6 +115,16 @@ def seeded(client: TestClient) -> tuple[BulkRows, str]:
     with sessions(client)() as session:
         rows = bulk_dataset(session, detections=500, name="live", seed=3)
         username = session.get(User, rows.reviewer_ids[0]).username  # type: ignore[union-attr]
+        if session.get_bind().dialect.name == "postgresql":
+            # The bulk rows carry their ids: move the sequences past them for the ORM's rows.
+            for table in ("pose", "detection", "residual", "review", "user"):
+                session.execute(
+                    text(
+                        f"SELECT setval(pg_get_serial_sequence('\"{table}\"', 'id'), "
+                        f'(SELECT max(id) FROM "{table}"))'
+                    )
+                )
+            session.commit()
     login(client, username, PASSWORD)
     return rows, username
 
