@@ -13,10 +13,15 @@ once (c8), logged in as a reviewer:
 queue (``/detections?queue=true&mine_unreviewed=true&limit=N``, N the page size the review
 page asks for, read from its script and printed), queue500 (the same with ``limit=500``),
 detail, overlays, trend, summary, scoring, verdict (POST of a review). Detail, overlays and
-verdict take a different detection each time.
+verdict take a different detection each time. The server keeps the summary's, trend's and
+scoring's figures until the next write (app/services/versions.py), so their first request
+computes and the others read what was kept; ``--endpoint summary_after_verdict`` /
+``scoring_after_verdict`` time them right after an (untimed) verdict instead, each request
+computing again.
 
 Printed per database: p50 / p95 / p99 in ms per endpoint and concurrency, and the server's
-peak RSS. A request answered with an error is timed and counted (``errors``), not retried.
+peak RSS. A request answered with an error, or not answered within ``--timeout`` seconds, is
+timed and counted (``errors``), not retried.
 ``--json FILE`` writes the same figures (each cell also has ``errors``):
 ``{"poses": N, "databases": {"sqlite": {"rss_mb": .., "endpoints": {NAME: {"c1": {"p50_ms": ..,
 "p95_ms": .., "p99_ms": ..}, "c8": {...}}}}, "postgresql": {...}}}``.
@@ -66,6 +71,9 @@ ROOT = Path(__file__).resolve().parents[1]
 PASSWORD = "bench-password-123"
 ENDPOINTS = ("queue", "queue500", "detail", "overlays", "trend", "summary", "scoring", "verdict")
 REVIEW_SCRIPT = ROOT / "app" / "web" / "static" / "js" / "review.js"
+AFTER_VERDICT = ("summary_after_verdict", "scoring_after_verdict")
+"""Asked only with ``--endpoint``: the summary or scoring right after a verdict (not timed),
+which makes the server compute again what it kept from the previous request."""
 _CHUNK = 5000
 
 
@@ -268,6 +276,18 @@ def review_page_size(script: Path = REVIEW_SCRIPT) -> int:
     return int(found.group(1))
 
 
+def _before(ids: dict[str, Any]) -> dict[str, Callable[[httpx.Client, int], httpx.Response]]:
+    """What runs untimed before each request of an endpoint: a verdict for the
+    ``*_after_verdict`` ones."""
+    detections = ids["detection_ids"]
+
+    def verdict(c: httpx.Client, k: int) -> httpx.Response:
+        detection = int(detections[(k * 104729 + 17) % len(detections)])
+        return c.post(f"/api/v1/detections/{detection}/reviews", json={"verdict": "unsure"})
+
+    return {name: verdict for name in AFTER_VERDICT}
+
+
 def _requests(ids: dict[str, Any]) -> dict[str, Callable[[httpx.Client, int], httpx.Response]]:
     detections = ids["detection_ids"]
     page = review_page_size()
@@ -292,6 +312,10 @@ def _requests(ids: dict[str, Any]) -> dict[str, Callable[[httpx.Client, int], ht
         ),
         "verdict": lambda c, k: c.post(
             f"/api/v1/detections/{pick(k + 1_000_003)}/reviews", json={"verdict": "found"}
+        ),
+        "summary_after_verdict": lambda c, k: c.get("/api/v1/summary"),
+        "scoring_after_verdict": lambda c, k: c.get(
+            f"/api/v1/datasets/{ds}/scoring", params={"model_set_id": ms}
         ),
     }
 
@@ -320,6 +344,7 @@ def measure(
         cookies = first.cookies
         headers = {CSRF_HEADER: login.json()["csrf_token"]}
     calls = _requests(ids)
+    before = _before(ids)
     out: dict[str, Any] = {}
     counter = iter(range(10**9))
     lock = threading.Lock()
@@ -341,8 +366,15 @@ def measure(
             ) -> float:
                 with lock:
                     k = next(counter)
+                if name in before:
+                    with contextlib.suppress(httpx.HTTPError):
+                        before[name](clients[i % len(clients)], k)
                 t0 = time.perf_counter()
-                response = calls[name](clients[i % len(clients)], k)
+                try:
+                    response = calls[name](clients[i % len(clients)], k)
+                except httpx.HTTPError as exc:  # a timeout: timed and counted, not fatal
+                    errors.append(f"{name}: {type(exc).__name__}: {exc}")
+                    return time.perf_counter() - t0
                 elapsed = time.perf_counter() - t0
                 if response.status_code >= 400:
                     errors.append(f"{name}: HTTP {response.status_code}: {response.text[:120]}")
@@ -396,7 +428,10 @@ def main() -> None:
     parser.add_argument("--timeout", type=float, default=300.0, help="seconds per request")
     parser.add_argument("--json", help="write the figures to this file")
     parser.add_argument(
-        "--endpoint", choices=ENDPOINTS, action="append", help="only these (default: all)"
+        "--endpoint",
+        choices=ENDPOINTS + AFTER_VERDICT,
+        action="append",
+        help="only these (default: the seven of the issue)",
     )
     args = parser.parse_args()
     names = tuple(args.endpoint or ENDPOINTS)
