@@ -39,6 +39,7 @@ from kvres_core.sim import Effect
 from tests.diagnose_scenes import (
     DRIVEN_KINDS,
     OUTSIDE_KINDS,
+    _rig,
     draw_driven,
     draw_outside,
     effect_strength,
@@ -116,6 +117,10 @@ def main() -> None:
     parser.add_argument("--poses", type=int, default=200)
     parser.add_argument("--noise-px", type=float, default=0.2)
     parser.add_argument(
+        "--normal-deg", type=float, default=None,
+        help="measured plate normals of this error per tilt component as observations too",
+    )  # fmt: skip
+    parser.add_argument(
         "--only", default="", help="comma-separated scenario prefixes (default: all)"
     )
     args = parser.parse_args()
@@ -150,12 +155,12 @@ def main() -> None:
                 effects = [draw(kind, rng, timing)]
             scene = make_scene(
                 effects, seed=seed + 7919 * s_index, n_poses=args.poses, pose_seed=seed % 4,
-                noise_px=args.noise_px, climate=climate,
+                noise_px=args.noise_px, climate=climate, normal_stderr_deg=args.normal_deg,
             )  # fmt: skip
             w = scene.nominal
             assert w.left is not None and w.right is not None
             result = diagnose(
-                scene.measurements, arm=w.arm, fiducials=dict(w.targets),
+                scene.measurements, arm=w.arm, fiducials=_rig().fiducials,
                 model_set=ModelSet("atlo", w.left, w.right), seed=seed,
             )  # fmt: skip
             row = tally[name]
@@ -200,7 +205,11 @@ def main() -> None:
             row["gain"] += int(checks["gain"])
             row["hit"] += int(all(checks.values()))
     elapsed = time.perf_counter() - start
-    print(f"diagnosis hit rate, {args.seeds} seeds x {args.poses} poses, {args.noise_px} px noise")
+    normals = "" if args.normal_deg is None else f", normals of {args.normal_deg} deg"
+    print(
+        f"diagnosis hit rate, {args.seeds} seeds x {args.poses} poses, {args.noise_px} px noise"
+        + normals
+    )
     print(f"{'scenario':36s} {'trials':>6s} {'named':>6s} {'estim.':>6s} {'onset':>6s} "
           f"{'gain':>6s} {'unexpl':>6s} {'hit':>6s}")  # fmt: skip
     nan = float("nan")

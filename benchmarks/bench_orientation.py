@@ -34,6 +34,15 @@ Table I analogue on a rendered lab session (``--lab-poses``, 0 skips it): the tr
 orientation errors against each plate's rings alone
 (:func:`kvres_core.report.orientation_table.plate_table_one`), through the pipeline. And plates
 drawn at set view angles from face-on (``--drawn`` per angle, 0 skips), which the missions lack.
+
+``--found-faster SEEDS`` measures the same question through the diagnosis itself
+(:func:`kvres_core.diagnosis.diagnose.diagnose`, on ``tests/diagnose_scenes.py``'s synthetic
+measurements, no rendering): for a hidden wrist (joint 5) offset, the fewest poses of a grid at
+which the top finding is the cause (not a stand-in confounded with it, such as joint 5's link
+length) with the truth within 3 of its standard errors, with the image positions alone and
+with the measured normals as observations too (``--normal-deg`` per tilt component, about the
+full-resolution error measured above), per seed; and over null missions, how many give a
+finding.
 """
 
 from __future__ import annotations
@@ -82,6 +91,7 @@ class Row:
     attitude: np.ndarray
     position_error_m: np.ndarray
     tilt_error_rad: np.ndarray
+    source: str = "mission"
 
 
 def mission(data: Path, *, poses: int, seed: int, resolution: str) -> Dataset:
@@ -181,24 +191,122 @@ def _median(values: list[float]) -> str:
 def print_table(rows: list[Row], score: bool) -> None:
     methods = [m for m in METHODS if score or m != METHODS[1]]
     header = ["resolution", "view deg", "poses", *[f"{m} median deg" for m in methods]]
-    header += ["observable", "cover 2se", "az 2se", "el 2se"]
+    header += ["observable", "observable median deg", "cover 2se", "az 2se", "el 2se"]
     print("| " + " | ".join(header) + " |")
     print("|" + "---|" * len(header))
     for resolution in ("full", "half"):
         for low, high in BINS_DEG:
-            part = [r for r in rows if r.resolution == resolution and low <= r.view_deg < high]
-            if not part:
-                continue
-            medians = [_median([r.errors_deg.get(m, math.nan) for r in part]) for m in methods]
-            obs = [r for r in part if r.observable]
-            z = np.array([[r.z_az, r.z_el] for r in obs]).reshape(-1, 2)
-            within = np.abs(z) <= 2.0
-            cover = f"{100 * np.mean(np.all(within, axis=1)):.0f} %" if obs else "-"
-            az = f"{100 * np.mean(within[:, 0]):.0f} %" if obs else "-"
-            el = f"{100 * np.mean(within[:, 1]):.0f} %" if obs else "-"
-            share = f"{100 * len(obs) / len(part):.0f} %"
-            cells = [resolution, f"{low:.0f}-{high:.0f}", str(len(part)), *medians]
-            print("| " + " | ".join([*cells, share, cover, az, el]) + " |")
+            for source in ("mission", "face-on"):
+                part = [
+                    r
+                    for r in rows
+                    if r.resolution == resolution
+                    and low <= r.view_deg < high
+                    and r.source == source
+                ]
+                if not part:
+                    continue
+                medians = [_median([r.errors_deg.get(m, math.nan) for r in part]) for m in methods]
+                obs = [r for r in part if r.observable]
+                z = np.array([[r.z_az, r.z_el] for r in obs]).reshape(-1, 2)
+                within = np.abs(z) <= 2.0
+                cover = f"{100 * np.mean(np.all(within, axis=1)):.0f} %" if obs else "-"
+                az = f"{100 * np.mean(within[:, 0]):.0f} %" if obs else "-"
+                el = f"{100 * np.mean(within[:, 1]):.0f} %" if obs else "-"
+                share = f"{100 * len(obs) / len(part):.0f} % ({len(obs)})"
+                obs_median = _median([r.errors_deg[METHODS[0]] for r in obs])
+                label = f"{low:.0f}-{high:.0f}" + (
+                    " (face-on poses)" if source != "mission" else ""
+                )
+                cells = [resolution, label, str(len(part)), *medians, share, obs_median]
+                print("| " + " | ".join([*cells, cover, az, el]) + " |")
+
+
+FACE_ON_DEG = (2.0, 6.0, 10.0, 14.0, 18.0)
+
+
+def face_on_rows(
+    dataset: Dataset, truth: dict[str, Any], *, per_angle: int, seed: int
+) -> list[Row]:
+    """Plates rendered near face-on (the missions have none) through the mission's own true
+    camera pair, at both resolutions (half: the full image 2x2-averaged, measured with the
+    half-resolution models), at the distances and image places of the mission's plates; the
+    start is 2 mm / 2 degrees off, as for the mission's poses. The view angle is the mean of
+    the two cameras', as in the missions' rows."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from tests.fiducial_scenes import add_noise, downsample, perturb_pose, plate_pose, render
+
+    fiducial = dataset.fiducials[0]
+    world = truth["worlds"][truth["poses"][0]["world"]]
+    full = [_true_camera(world[side], "full") for side in ("left", "right")]
+    half = [_true_camera(world[side], "half") for side in ("left", "right")]
+    places = [
+        (
+            np.asarray(f["sample_line"], dtype=np.float64),
+            float(np.linalg.norm(np.asarray(f["xyz_m"]) - full[0].c)),
+        )
+        for p in truth["poses"]
+        for f in p["cameras"]["left"]["fiducials"]
+        if f["fiducial"] == fiducial.name and f["visible"]
+    ]
+    rng = np.random.default_rng(seed + 2)
+    rows = []
+    for angle in FACE_ON_DEG:
+        for _ in range(per_angle):
+            uv, distance = places[int(rng.integers(len(places)))]
+            T = plate_pose(full[0], uv=uv, distance_m=distance, view_angle_deg=angle, rng=rng)
+            start = perturb_pose(T, rng, translation_m=0.002, rotation_rad=math.radians(2.0))
+            truth_normal = T[:3, :3] @ fiducial.unit_normal
+            clean = [render(c, [fiducial], T, rng=rng) for c in full]
+            for resolution, cams in (("full", full), ("half", half)):
+                images = [
+                    add_noise(img if resolution == "full" else downsample(img), rng)
+                    for img in clean
+                ]
+                row = _measure_drawn(images, cams, fiducial, T, start, truth_normal, resolution)
+                if row is not None:
+                    rows.append(row)
+    return rows
+
+
+def _measure_drawn(
+    images: list[np.ndarray],
+    cams: list[Any],
+    fiducial: Fiducial,
+    T: np.ndarray,
+    start: np.ndarray,
+    truth_normal: np.ndarray,
+    resolution: str,
+) -> Row | None:
+    templates = [build_template(fiducial, start, c, resolution=resolution) for c in cams]
+    found = [detect_fiducial(i, t) for i, t in zip(images, templates, strict=True)]
+    if not all(f.ok for f in found):
+        return None
+    tri = triangulate(cams[0], cams[1], found[0].detected_uv, found[1].detected_uv)
+    if not bool(tri.ok):
+        return None
+    n0 = start[:3, :3] @ fiducial.unit_normal
+    shipped = measure_plate_normal(
+        images, cams, fiducial, centre_in_rover=tri.points, normal_in_rover=n0
+    )
+    if not shipped.ok:
+        return None
+    base = ellipse_normal(images, cams, templates, normal_in_rover=n0)
+    errors = {
+        METHODS[0]: _angle_deg(shipped.normal_in_rover, truth_normal),
+        METHODS[2]: _angle_deg(base, truth_normal) if np.all(np.isfinite(base)) else math.nan,
+    }
+    centre = T[:3, 3]
+    views = []
+    for c in cams:
+        origin, _ = c.unproject(c.project(centre)[0])
+        to_camera = np.asarray(origin) - centre
+        views.append(_angle_deg(to_camera / np.linalg.norm(to_camera), truth_normal))
+    z_az, z_el = _z_scores(shipped, truth_normal)
+    return Row(
+        resolution, float(np.mean(views)), errors, shipped.observable, z_az, z_el,
+        np.zeros(0), np.zeros(2), np.asarray(tri.points) - centre, np.zeros(2), source="face-on",
+    )  # fmt: skip
 
 
 POWER_CAUSES = (
@@ -225,7 +333,7 @@ def _poses_needed(information: np.ndarray, value_rad: float) -> str:
 def print_power(rows: list[Row], dataset: Dataset, fiducial: Fiducial) -> None:
     """Poses needed to find a hidden wrist offset or tool rotation at 5 sigma (one-parameter
     information, each measurement whitened by the noise measured above at full resolution)."""
-    full = [r for r in rows if r.resolution == "full" and r.observable]
+    full = [r for r in rows if r.resolution == "full" and r.observable and r.source == "mission"]
     if not full:
         return
     position_sigma = float(np.sqrt(np.mean([r.position_error_m**2 for r in full])))
@@ -348,6 +456,127 @@ def print_drawn(per_angle: int, seed: int) -> None:
         )
 
 
+FASTER_GRID = (10, 12, 14, 17, 20, 24, 28, 34, 40, 48, 56, 67, 80, 95, 113, 135, 160, 190)
+NULL_GRID = (20, 56, 113, 190)
+
+
+def _found(result: Any, cause: Any, truth: float) -> bool:
+    """The top finding is ``cause`` (not a stand-in confounded with it) with the truth within
+    3 of its standard errors."""
+    if not result.findings or result.findings[0].cause != cause:
+        return False
+    top = result.findings[0]
+    return bool(abs(float(top.estimate[0]) - truth) <= 3.0 * float(top.stderr[0]))
+
+
+def print_found_faster(
+    seeds: int, *, sizes_mrad: tuple[float, ...], noise_px: float, normal_deg: float
+) -> None:
+    """Poses needed until the diagnosis finds a hidden wrist offset, with and without the
+    orientation observations (module docs), and false findings on null missions.
+
+    Each seed's poses are one mission of ``FASTER_GRID[-1]`` poses taken in a random order, so
+    that a mission of n poses is the first n of them (nested, as a mission grows)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from kvres_core.diagnosis.causes import Cause
+    from kvres_core.diagnosis.diagnose import diagnose
+    from kvres_core.io.dataset import ModelSet
+    from kvres_core.sim import Effect
+    from tests.diagnose_scenes import _rig, make_scene
+
+    fiducials = _rig().fiducials
+    cause = Cause.make("joint_offset", joint=5)
+    t0 = time.perf_counter()
+    needed: dict[tuple[float, bool], list[float]] = {}
+    se_ratio: dict[float, list[float]] = {}
+    null_found = {False: 0, True: 0}
+    null_trials = 0
+    for size in (*sizes_mrad, 0.0):
+        for seed in range(seeds):
+            truth = (1.0 if seed % 2 == 0 else -1.0) * size * 1e-3
+            effects = [] if size == 0.0 else [Effect("joint_offset", (("joint", 5),), (truth,))]
+            scene = make_scene(
+                effects, seed=7000 + seed, n_poses=FASTER_GRID[-1], pose_seed=seed,
+                noise_px=noise_px, normal_stderr_deg=normal_deg,
+            )  # fmt: skip
+            w = scene.nominal
+            assert w.left is not None and w.right is not None
+            model_set = ModelSet("atlo", w.left, w.right)
+            order = np.random.default_rng(seed).permutation(FASTER_GRID[-1])
+            first = {False: math.inf, True: math.inf}
+            stderr = {False: math.nan, True: math.nan}
+            for n in FASTER_GRID if size > 0.0 else NULL_GRID:
+                meas = scene.measurements.subset(np.sort(order[:n]))
+                for use in (False, True):
+                    if size > 0.0 and math.isfinite(first[use]):
+                        continue
+                    result = diagnose(
+                        meas, arm=w.arm, fiducials=fiducials, model_set=model_set, seed=seed,
+                        orientation=use,
+                    )  # fmt: skip
+                    if size == 0.0:
+                        null_found[use] += int(bool(result.findings))
+                        null_trials += int(use)
+                    elif _found(result, cause, truth):
+                        first[use] = n
+                        if result.findings[0].cause == cause:
+                            stderr[use] = float(result.findings[0].stderr[0])
+                if size > 0.0 and all(math.isfinite(v) for v in first.values()):
+                    break
+            if size > 0.0:
+                for use in (False, True):
+                    needed.setdefault((size, use), []).append(first[use])
+                # at the same poses (the first found by both): se ratio squared = poses ratio
+                n_both = int(max(first.values())) if all(map(math.isfinite, first.values())) else 0
+                if n_both:
+                    meas = scene.measurements.subset(np.sort(order[:n_both]))
+                    ses = []
+                    for use in (False, True):
+                        result = diagnose(
+                            meas, arm=w.arm, fiducials=fiducials, model_set=model_set,
+                            seed=seed, orientation=use,
+                        )  # fmt: skip
+                        top = [f for f in result.findings if f.cause == cause]
+                        ses.append(float(top[0].stderr[0]) if top else math.nan)
+                    se_ratio.setdefault(size, []).append((ses[0] / ses[1]) ** 2)
+    print(
+        f"\nFound faster, through the diagnosis: hidden wrist (joint 5) offset, {seeds} seeds, "
+        f"image noise {noise_px} px, normals {normal_deg} deg per tilt component, nested "
+        f"missions of {FASTER_GRID[0]}-{FASTER_GRID[-1]} poses ({time.perf_counter() - t0:.0f} s)"
+        "\n"
+    )
+    print(
+        "| offset mrad (deg) | poses needed, position (median) | position + orientation "
+        "| poses ratio | (se position / se both)^2 | per seed |"
+    )
+    print("|---|---|---|---|---|---|")
+
+    def cell(values: list[float]) -> str:
+        finite = [v for v in values if math.isfinite(v)]
+        med = float(np.median(values))
+        text = f"{med:.0f}" if math.isfinite(med) else f"> {FASTER_GRID[-1]}"
+        return f"{text} (found in {len(finite)} of {len(values)})"
+
+    for size in sizes_mrad:
+        pos, both = needed[(size, False)], needed[(size, True)]
+        pairs = ", ".join(
+            f"{a:.0f}->{b:.0f}" if math.isfinite(a) and math.isfinite(b) else f"{a}->{b}"
+            for a, b in zip(pos, both, strict=True)
+        )
+        ratios = [a / b for a, b in zip(pos, both, strict=True) if math.isfinite(a * b)]
+        ratio = f"{np.median(ratios):.2f} x" if ratios else "-"
+        info = [r for r in se_ratio.get(size, []) if math.isfinite(r)]
+        info_cell = f"{np.median(info):.2f} x" if info else "-"
+        deg = math.degrees(size * 1e-3)
+        print(
+            f"| {size} ({deg:.3f}) | {cell(pos)} | {cell(both)} | {ratio} | {info_cell} | {pairs} |"
+        )
+    print(
+        f"\nnull missions ({null_trials} missions of {NULL_GRID} poses): "
+        f"with a finding, position {null_found[False]}, position + orientation {null_found[True]}"
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--poses", type=int, default=60, help="poses per resolution")
@@ -360,7 +589,25 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--lab-poses", type=int, default=18, help="lab session (0: none)")
     parser.add_argument("--drawn", type=int, default=8, help="drawn plates per angle (0: none)")
+    parser.add_argument(
+        "--face-on", type=int, default=8, metavar="N",
+        help="plates per angle of FACE_ON_DEG rendered through the mission's cameras (0: none)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--found-faster", type=int, default=0, metavar="SEEDS",
+        help="only the diagnosis's found-faster sweep, over SEEDS seeds (no rendering)",
+    )  # fmt: skip
+    parser.add_argument("--sizes-mrad", default="1.0,3.0", help="wrist offsets of the sweep")
+    parser.add_argument("--noise-px", type=float, default=0.2, help="image noise of the sweep")
+    parser.add_argument("--normal-deg", type=float, default=0.25, help="normal error, sweep")
     args = parser.parse_args(argv)
+    if args.found_faster:
+        sizes = tuple(float(v) for v in args.sizes_mrad.split(","))
+        print_found_faster(
+            args.found_faster, sizes_mrad=sizes, noise_px=args.noise_px,
+            normal_deg=args.normal_deg,
+        )  # fmt: skip
+        return 0
     root = Path(args.data) if args.data else Path(tempfile.mkdtemp(prefix="kvres-orient-"))
     rows: list[Row] = []
     t0 = time.perf_counter()
@@ -372,6 +619,9 @@ def main(argv: list[str] | None = None) -> int:
         )
         truth = json.loads((folder / "truth.json").read_text())
         rows += measure_dataset(datasets[resolution], truth, args)
+    if args.face_on:
+        truth = json.loads((root / "full" / "truth.json").read_text())
+        rows += face_on_rows(datasets["full"], truth, per_angle=args.face_on, seed=args.seed)
     print(f"measured {len(rows)} plates in {time.perf_counter() - t0:.0f} s\n")
     print_table(rows, args.score)
     print_power(rows, datasets["full"], datasets["full"].fiducials[0])

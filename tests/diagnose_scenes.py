@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from kvres_core.detection.fiducials import plane_basis
 from kvres_core.diagnosis.causes import (
     Cause,
     Measurements,
@@ -26,6 +27,7 @@ from kvres_core.diagnosis.causes import (
     world_from_models,
 )
 from kvres_core.diagnosis.findings import Finding
+from kvres_core.diagnosis.orientation_evidence import predict_normals
 from kvres_core.io.dataset import DatasetMeta, Measurement, ModelSet, write_dataset
 from kvres_core.io.dataset import Pose as DatasetPose
 from kvres_core.sim import Effect, effect_value, mer_rig, parse_effect, true_world
@@ -69,8 +71,14 @@ def make_scene(
     half_before_sol: int | None = None,
     attitude_rad: float = 0.08,
     climate: str = "random",
+    normal_stderr_deg: float | None = None,
 ) -> Scene:
     """Measurements of ``n_poses`` placements at random sols 0..sol_max under ``effects``.
+
+    With ``normal_stderr_deg`` the measurements carry the plate's measured normal too: the one
+    the true world shows through the nominal cameras
+    (:func:`~kvres_core.diagnosis.orientation_evidence.predict_normals`) plus Gaussian noise of
+    that size per tilt component, with that standard error.
 
     ``climate`` says how local time and temperature go: ``"random"`` (independent draws),
     ``"mission"`` (the simulated mission's law: a seasonal swing and the time of day) or
@@ -102,6 +110,9 @@ def make_scene(
         for i in range(n_poses)
     ]
     uv = np.empty((n_poses, 4))
+    normals = np.empty((n_poses, 3))
+    faces = {f.name: f.unit_normal for f in rig.fiducials}
+    reference = nominal_world()
     # poses at which every effect has the same value share one true world
     values = np.array(
         [
@@ -124,7 +135,18 @@ def make_scene(
             attitude_rad=attitude[rows],
         )
         uv[rows] = predict(world, sub)
+        normals[rows] = predict_normals(world, sub, faces, reference=reference)
     uv = uv + noise
+    normal_kw: dict[str, Any] = {}
+    if normal_stderr_deg is not None:
+        sigma = math.radians(normal_stderr_deg)
+        t0, t1 = plane_basis(normals)
+        tilt = rng.normal(0.0, sigma, (n_poses, 2))
+        noisy = normals + tilt[:, :1] * t0 + tilt[:, 1:] * t1
+        normal_kw = {
+            "normal_in_rover": noisy / np.linalg.norm(noisy, axis=1, keepdims=True),
+            "normal_stderr_rad": np.full(n_poses, sigma),
+        }
     meas = Measurements(
         q,
         sols,
@@ -136,6 +158,7 @@ def make_scene(
         lmst_h=lmst,
         temperature_c=temperature,
         pose_id=tuple(f"p{i:04d}" for i in range(n_poses)),
+        **normal_kw,
     )
     return Scene(meas, nominal_world(), parsed)
 

@@ -31,8 +31,9 @@ Modules and their public names (import them from the module):
     Measurements
 ``orientation_evidence``
     Orientation residuals as observations of the arm model's parameters, for the diagnosis.
-    ORIENTATION_RESIDUALS, OrientationRows, detection_z, orientation_rows, pose_jacobians,
-    with_orientation
+    ORIENTATION_RESIDUALS, OrientationObservations, OrientationRows, camera_turn, detection_z,
+    normal_jacobians, orientation_observations, orientation_rows, pose_jacobians,
+    predict_normals, with_orientation
 ``results``
     The diagnosis of a dataset's pipeline results: measurements, report section, extended model.
     DatasetDiagnosis, ExtendedModel, diagnose_results, diagnosis_section, extended_parts,

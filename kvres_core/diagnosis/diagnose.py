@@ -84,7 +84,8 @@ from kvres_core.diagnosis.findings import (
     held_out_summary,
     split_train_test,
 )
-from kvres_core.diagnosis.lack_of_fit import lack_of_fit
+from kvres_core.diagnosis.lack_of_fit import epipolar_noise, lack_of_fit
+from kvres_core.diagnosis.orientation_evidence import orientation_observations
 from kvres_core.diagnosis.selection import Problem, n_params, rescan, revisit_forms, select
 from kvres_core.io.dataset import ModelSet
 
@@ -151,7 +152,8 @@ def _refine(
         train = prob.train
         return coef, fit.sigma2, prob.residual[train] - prob.design(terms, train) @ coef
     x_all = prob.design(terms, np.ones(meas.n, dtype=bool))
-    pred0 = meas.observed() - prob.residual
+    d = meas.dims  # further columns (orientation rows) are linear in the values
+    pred0 = meas.observed() - prob.residual[:, :d]
     order = np.argsort(meas.sol, kind="stable")
     by_sol = np.empty(meas.n, dtype=np.int64)
     by_sol[order] = np.arange(meas.n) * max_groups // max(meas.n, 1)
@@ -172,8 +174,9 @@ def _refine(
             v = stacked[:, at : at + cause.size]
             at += cause.size
             quantised.append((cause, v))
-            linear_q += np.einsum("ndk,nk->nd", prob.jac[cause], v / cause.kind.step)
-        delta = predict_changed(world, meas, quantised) - pred0 - linear_q
+            linear_q += np.einsum("ndk,nk->nd", prob.jac[cause][:, :d], v / cause.kind.step)
+        delta = np.zeros_like(prob.residual)
+        delta[:, :d] = predict_changed(world, meas, quantised) - pred0 - linear_q
         r = prob.residual - x_all @ coef - delta
         rss = float(np.nansum(r[prob.train] ** 2))
         sigma2 = rss / dof if dof > 0 else math.nan
@@ -282,8 +285,8 @@ def _drafts(
     robust = robust_covariance(prob.design(terms, prob.train), r_train, final.xtx_inv)
     diag_inv = np.maximum(np.diag(final.xtx_inv), 0.0)
     se = np.fmax(np.sqrt(diag_inv * sigma2), np.sqrt(np.maximum(np.diag(robust), 0.0)))
-    if meas.dims == 4:  # the detector's systematic error (Notes)
-        se = np.hypot(se, systematic_px * np.sqrt(prob.n_obs() * diag_inv))
+    if meas.dims == 4:  # the detector's systematic error (Notes), of the image positions
+        se = np.hypot(se, np.sqrt(prob.systematic_rss * diag_inv))
     drafts: list[Finding] = []
     for i, term in enumerate(terms):
         sl = slice(offsets[i], offsets[i + 1])
@@ -429,6 +432,7 @@ def diagnose(
     spec_mm: float = 10.0,
     refine_iterations: int = 3,
     systematic_px: float = 0.01,
+    orientation: bool = True,
 ) -> Diagnosis:
     """Find what the nominal model gets wrong, name the causes, extend it, measure the gain.
 
@@ -479,6 +483,11 @@ def diagnose(
         Root-mean-square size of the detector's systematic error (pixels, per image
         coordinate) that the selection tests (:mod:`kvres_core.diagnosis.selection`) and the
         standard errors (Notes) allow for, image measurements only.
+    orientation : bool
+        Use the measured normals the measurements carry (``normal_in_rover``) as observations
+        beside the image positions (:func:`~kvres_core.diagnosis.orientation_evidence.
+        orientation_observations`): image measurements of targets given as
+        :class:`~kvres_core.detection.fiducials.Fiducial` (their face normal is needed).
 
     Notes
     -----
@@ -489,7 +498,8 @@ def diagnose(
     the part of it that looks like a cause, and the estimate is off by that much whatever the
     number of poses. The standard error adds in quadrature the largest such shift an error of
     rms ``systematic_px`` per number can make, sigma_sys,j = systematic_px · sqrt(n · [(XᵀX)⁻¹]_jj)
-    (n numbers fitted; the worst alignment of the error with the cause's columns, by
+    (n image numbers fitted, orientation rows not counted: their own edge-model error is in
+    their standard error; the worst alignment of the error with the cause's columns, by
     Cauchy-Schwarz). The default ``systematic_px`` is the rendered detector's systematic
     error as measured (README).
 
@@ -536,6 +546,8 @@ def diagnose(
         drivers,
         use_drivers,
     )
+    if orientation:
+        prob = _with_orientation(prob, world0, meas, fiducials)
     judged = _select_and_judge(
         prob,
         usable,
@@ -701,3 +713,32 @@ def _problem(
         _drivers(meas, train_mask, drivers) if use_drivers else {},
     )
     return prob, usable
+
+
+def _with_orientation(
+    prob: Problem,
+    world0: World,
+    meas: Measurements,
+    fiducials: Sequence[Fiducial] | Mapping[str, npt.ArrayLike],
+) -> Problem:
+    """The problem with two orientation rows per pose beside the image positions, when the
+    measurements carry measured normals of targets whose face normal is known (else as is)."""
+    if meas.kind != "image" or not meas.has_normals or isinstance(fiducials, Mapping):
+        return prob
+    normals = {f.name: f.unit_normal for f in fiducials}
+    noise = epipolar_noise(world0, meas).sigma_px
+    finite = noise[np.isfinite(noise) & (noise > 0.0)]
+    if finite.size == 0:
+        return prob
+    # rows of a resolution with too few pairs for its own noise take the others' median
+    scale = np.where(np.isfinite(noise) & (noise > 0.0), noise, float(np.median(finite)))
+    rows = orientation_observations(world0, meas, normals, list(prob.jac), scale=scale)
+    if rows.n_used == 0:
+        return prob
+    residual = np.concatenate([prob.residual, rows.residual], axis=1)
+    jac = {
+        c: np.concatenate([j, rows.jacobian[c] * c.kind.step], axis=1) for c, j in prob.jac.items()
+    }
+    # the systematic allowance stays that of the image positions: an orientation row's own
+    # edge-model error is in its standard error
+    return dataclasses.replace(prob, residual=residual, jac=jac)

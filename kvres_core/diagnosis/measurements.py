@@ -52,6 +52,14 @@ class Measurements:
     lmst_h, temperature_c : (N,) array_like, optional
         Local time and temperature (NaN where unknown); used only to show structure.
     pose_id : sequence of N str, optional
+    normal_in_rover : (N, 3) array_like, optional
+        The target's measured unit normal, rover frame (image measurements of ring plates,
+        :func:`kvres_core.detection.plate_normal.measure_plate_normal`); NaN where none was
+        measured or it was not observable.
+    normal_stderr_rad : (N,) array_like, optional
+        Standard error of one tilt component of each measured normal; given with
+        ``normal_in_rover``. The diagnosis uses these as observations
+        (:mod:`kvres_core.diagnosis.orientation_evidence`).
     """
 
     joint_angles: FloatArray
@@ -65,6 +73,8 @@ class Measurements:
     lmst_h: FloatArray | None = None
     temperature_c: FloatArray | None = None
     pose_id: tuple[str, ...] | None = None
+    normal_in_rover: FloatArray | None = None
+    normal_stderr_rad: FloatArray | None = None
 
     def __post_init__(self) -> None:
         q = as_float_array(self.joint_angles, ("N", "N"), name="joint_angles")
@@ -111,6 +121,40 @@ class Measurements:
             if len(ids) != n:
                 raise ValueError(f"pose_id must hold {n} ids, got {len(ids)}")
             set_(self, "pose_id", ids)
+        self._set_normals(n)
+
+    def _set_normals(self, n: int) -> None:
+        if (self.normal_in_rover is None) != (self.normal_stderr_rad is None):
+            raise ValueError("normal_in_rover and normal_stderr_rad must be given together")
+        if self.normal_in_rover is None or self.normal_stderr_rad is None:
+            return
+        normal = as_float_array(self.normal_in_rover, (n, 3), name="normal_in_rover", finite=False)
+        stderr = as_float_array(
+            self.normal_stderr_rad, (n,), name="normal_stderr_rad", finite=False
+        )
+        length = np.linalg.norm(normal, axis=1)
+        bad = np.flatnonzero(np.isfinite(length) & (np.abs(length - 1.0) > 1e-6))
+        if bad.size:
+            raise ValueError(
+                f"normal_in_rover row {int(bad[0])} must be a unit vector, got length "
+                f"{float(length[bad[0]])!r}"
+            )
+        negative = np.flatnonzero(stderr <= 0.0)
+        if negative.size:
+            raise ValueError(
+                f"normal_stderr_rad row {int(negative[0])} must be > 0 (or NaN), got "
+                f"{float(stderr[negative[0]])!r}"
+            )
+        object.__setattr__(self, "normal_in_rover", normal)
+        object.__setattr__(self, "normal_stderr_rad", stderr)
+
+    @property
+    def has_normals(self) -> bool:
+        """Measured normals are given for at least one row."""
+        if self.normal_in_rover is None or self.normal_stderr_rad is None:
+            return False
+        finite = np.all(np.isfinite(self.normal_in_rover), axis=1)
+        return bool(np.any(finite & np.isfinite(self.normal_stderr_rad)))
 
     @property
     def n(self) -> int:

@@ -18,11 +18,25 @@ kinematics (with gravity deflection), and :func:`detection_z` the significance a
 change reaches from given rows. :func:`with_orientation` adds the orientation residual to the
 diagnosis's residual structure, so that its trends against the factors are shown with the
 position's.
+
+In the diagnosis. :func:`orientation_observations` gives, for measurements that carry measured
+normals (:attr:`~kvres_core.diagnosis.measurements.Measurements.normal_in_rover`), the same two
+rows per pose for every cause of the vocabulary, so that :func:`kvres_core.diagnosis.diagnose.
+diagnose` stacks them beside the image positions: the selection's criteria, its F-tests and a
+finding's estimate then use them. The position rows are not whitened (their noise is fitted),
+so the orientation rows are put on the same footing: whitened by their standard error, then
+multiplied by the position's noise per number (``scale``: the detector's noise measured by the
+epipolar departures, :func:`kvres_core.diagnosis.lack_of_fit.epipolar_noise`), so that both kinds
+of rows have the same variance. What a cause does to a measured normal
+(:func:`predict_normals`): an arm or target change turns the kinematic normal; a camera turned
+by R shows the plate turned by Rᵀ (the normal is read through the nominal cameras), and a
+normal read from both images takes the mean of the two cameras' views; a camera translation
+leaves it (to first order). Rows without an observable normal are left out (NaN).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,18 +45,26 @@ import numpy.typing as npt
 from kvres_core._checks import as_float_array
 from kvres_core._types import FloatArray
 from kvres_core.arm.jacobian import apply_param_deltas
-from kvres_core.arm.kinematics import forward_kinematics
+from kvres_core.arm.kinematics import fiducial_in_rover, forward_kinematics
 from kvres_core.arm.model import ArmModel
+from kvres_core.camera import CameraModel
 from kvres_core.detection.fiducials import Fiducial, plane_basis
+from kvres_core.diagnosis.causes import Cause, World, apply_cause
+from kvres_core.diagnosis.measurements import Measurements
 from kvres_core.diagnosis.structure import ResidualStructure
 from kvres_core.transforms import apply_transform
 
 __all__ = [
     "ORIENTATION_RESIDUALS",
+    "OrientationObservations",
     "OrientationRows",
+    "camera_turn",
     "detection_z",
+    "normal_jacobians",
+    "orientation_observations",
     "orientation_rows",
     "pose_jacobians",
+    "predict_normals",
     "with_orientation",
 ]
 
@@ -194,3 +216,156 @@ def with_orientation(
     for k, name in enumerate(ORIENTATION_RESIDUALS):
         residuals[name] = np.degrees(values[:, k])
     return ResidualStructure(structure.factors, residuals, structure.pose_id)
+
+
+# --- the diagnosis's orientation observations -------------------------------------------------
+
+
+def camera_turn(reference: CameraModel, model: CameraModel) -> FloatArray:
+    """The rotation R (3, 3) that turns ``reference``'s axes into ``model``'s.
+
+    :func:`kvres_core.camera.rotate_model` maps A, H, V to R A, R H, R V; so with
+    M = [A H V], R = M' M⁻¹ (made orthonormal by its polar decomposition).
+    """
+    before = np.stack([reference.a, reference.h, reference.v], axis=1)
+    after = np.stack([model.a, model.h, model.v], axis=1)
+    turn = after @ np.linalg.inv(before)
+    u, _, vt = np.linalg.svd(turn)
+    return np.asarray(u @ vt, dtype=np.float64)
+
+
+def predict_normals(
+    world: World,
+    meas: Measurements,
+    normals_in_tool: Mapping[str, npt.ArrayLike],
+    *,
+    reference: World | None = None,
+) -> FloatArray:
+    """The unit normal (N, 3) a plate measurement would read under ``world`` (module notes).
+
+    Parameters
+    ----------
+    world : World
+        The world the images were taken in.
+    meas : Measurements
+    normals_in_tool : {name: (3,) array_like}
+        Each target's face normal in the tool frame.
+    reference : World, optional
+        The world whose cameras the normal is read through (the nominal one); by default
+        ``world`` itself (the kinematic normal).
+    """
+    out = np.empty((meas.n, 3))
+    names = np.asarray(meas.fiducial, dtype=object)
+    for name in sorted(set(meas.fiducial)):
+        if name not in normals_in_tool:
+            raise ValueError(
+                f"normals_in_tool must give the normal of {name!r}, got {sorted(normals_in_tool)}"
+            )
+        rows = names == name
+        att = None if meas.attitude_rad is None else meas.attitude_rad[rows]
+        _, normals = fiducial_in_rover(
+            world.arm, meas.joint_angles[rows], world.target(name), normals_in_tool[name],
+            attitude_rad=att,
+        )  # fmt: skip
+        out[rows] = normals
+    if reference is None or world.left is None or world.right is None:
+        return out
+    if reference.left is None or reference.right is None:
+        raise ValueError("reference must have camera models when world has them")
+    turns = [camera_turn(reference.left, world.left), camera_turn(reference.right, world.right)]
+    seen = 0.5 * sum(np.einsum("ji,pj->pi", turn, out) for turn in turns)  # mean of R^T n
+    return np.asarray(seen / np.linalg.norm(seen, axis=1, keepdims=True), dtype=np.float64)
+
+
+def normal_jacobians(
+    world: World,
+    meas: Measurements,
+    normals_in_tool: Mapping[str, npt.ArrayLike],
+    causes: Sequence[Cause],
+) -> dict[Cause, FloatArray]:
+    """d measured normal / d value of each cause at ``world``, (N, 3, k) per unit value, by
+    central differences of :func:`predict_normals` (with the cameras read as ``world``'s)."""
+    out: dict[Cause, FloatArray] = {}
+    for cause in causes:
+        h = cause.kind.step
+        cols = []
+        for axis in range(cause.size):
+            e = np.zeros(cause.size)
+            e[axis] = h
+            plus = predict_normals(
+                apply_cause(world, cause, e), meas, normals_in_tool, reference=world
+            )
+            minus = predict_normals(
+                apply_cause(world, cause, -e), meas, normals_in_tool, reference=world
+            )
+            cols.append((plus - minus) / (2.0 * h))
+        out[cause] = np.stack(cols, axis=-1)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class OrientationObservations:
+    """The orientation rows of a diagnosis problem, aligned with its measurements.
+
+    ``residual`` (N, 2): the measured normal's tilt from the nominal world's about two
+    directions perpendicular to it, whitened by its standard error and multiplied by
+    ``scale`` (N,), the position's noise per number (module notes), NaN where no observable
+    normal was measured; ``jacobian`` maps each cause to its (N, 2, k) rows per unit value,
+    in the same units.
+    """
+
+    residual: FloatArray
+    jacobian: dict[Cause, FloatArray]
+    scale: FloatArray
+
+    @property
+    def n_used(self) -> int:
+        """Poses whose normal is used."""
+        return int(np.count_nonzero(np.all(np.isfinite(self.residual), axis=1)))
+
+
+def orientation_observations(
+    world: World,
+    meas: Measurements,
+    normals_in_tool: Mapping[str, npt.ArrayLike],
+    causes: Sequence[Cause],
+    *,
+    scale: npt.ArrayLike,
+) -> OrientationObservations:
+    """The whitened orientation rows of ``meas`` and their Jacobians (module notes).
+
+    Parameters
+    ----------
+    world : World
+        The nominal world.
+    meas : Measurements
+        With ``normal_in_rover`` and ``normal_stderr_rad``.
+    normals_in_tool : {name: (3,) array_like}
+    causes : sequence of Cause
+    scale : (N,) array_like
+        The position's noise per number of each row (pixels of its image); rows where it is
+        not finite and positive are left out.
+    """
+    if meas.normal_in_rover is None or meas.normal_stderr_rad is None:
+        raise ValueError("meas must carry normal_in_rover and normal_stderr_rad")
+    weight = as_float_array(scale, (meas.n,), name="scale", finite=False)
+    nominal = predict_normals(world, meas, normals_in_tool)
+    t0, t1 = plane_basis(nominal)
+    tangent = np.stack([t0, t1], axis=1)  # (N, 2, 3)
+    sigma = meas.normal_stderr_rad
+    keep = (
+        np.all(np.isfinite(meas.normal_in_rover), axis=1)
+        & np.isfinite(sigma)
+        & (sigma > 0.0)
+        & np.isfinite(weight)
+        & (weight > 0.0)
+    )
+    factor = np.where(keep, weight / np.where(keep, sigma, 1.0), np.nan)
+    measured = np.nan_to_num(meas.normal_in_rover)
+    residual = np.einsum("pij,pj->pi", tangent, measured - nominal) * factor[:, None]
+    rows_factor = np.where(keep, factor, 0.0)  # rows left out: NaN residual, zero columns
+    jacobian = {
+        cause: np.einsum("pij,pjk->pik", tangent, jac) * rows_factor[:, None, None]
+        for cause, jac in normal_jacobians(world, meas, normals_in_tool, causes).items()
+    }
+    return OrientationObservations(np.asarray(residual, dtype=np.float64), jacobian, weight)
