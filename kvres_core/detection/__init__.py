@@ -34,7 +34,7 @@ Modules and their public names (import them from the module):
 ``plate_normal``
     Which way a ring plate faces, measured from its rings in both images.
     DEFAULT_MAX_STDERR_DEG, DEFAULT_MIN_RADIUS_PX, DEFAULT_MIN_VIEW_ANGLE_DEG,
-    DEFAULT_SYSTEMATIC_PX, PlateNormal, measure_plate_normal
+    DEFAULT_CURVATURE_PX2, DEFAULT_SYSTEMATIC_PX, PlateNormal, measure_plate_normal
 ``score_maps``
     The directed-edge score of KVRes eq. (3) and its two maps, the integer and the 0.1 px one.
     CoarseMap, SearchPoints, check_image, coarse_map, edge_points, fine_cells, fine_map,

@@ -134,13 +134,18 @@ def locate_edges(
     half_width_px: float,
     edge_offset_px: float,
     step_px: float = 0.05,
+    width_span_px: float = 0.5,
 ) -> tuple[FloatArray, BoolArray, FloatArray]:
     """Signed offset along ``normal`` of each point's edge, whether one was found, and the
     squared width of the step's peak (its variance, were it a Gaussian).
 
     The step ``-polarity (I(s + e) - I(s - e))`` (bright inside for polarity +1) is sampled
     for s in [-half_width_px, half_width_px] and its peak refined by a parabola; a peak on
-    the grid's end or not positive is no edge.
+    the grid's end or not positive is no edge. The width is read from the profile's curvature
+    over ``width_span_px`` either side of the peak: the bilinearly interpolated profile has a
+    kink at every pixel boundary, so its curvature over one grid step says little of the blur
+    (it read the width 2.5 to 4 times too small, and the blur correction with it, which
+    left half-resolution rings, 7 px across, too round by half a degree).
     """
     s = np.arange(-half_width_px, half_width_px + 0.5 * step_px, step_px)
     along = s[None, :, None] * normal[:, None, :]
@@ -163,8 +168,12 @@ def locate_edges(
         shift = np.where(curvature < 0.0, 0.5 * (lo - hi) / curvature, 0.0)
     offset = s[best] + np.clip(shift, -1.0, 1.0) * step_px
     strong = peak >= 0.25 * np.median(peak[valid]) if np.any(valid) else valid
+    k = max(1, round(width_span_px / step_px))
+    lo_k = step[rows, np.clip(best - k, 0, s.size - 1)]
+    hi_k = step[rows, np.clip(best + k, 0, s.size - 1)]
+    curvature_k = lo_k - 2.0 * peak + hi_k
     with np.errstate(invalid="ignore", divide="ignore"):
-        width2 = np.where(curvature < 0.0, -peak * step_px**2 / curvature, np.nan)
+        width2 = np.where(curvature_k < 0.0, -peak * (k * step_px) ** 2 / curvature_k, np.nan)
     return np.asarray(offset, dtype=np.float64), valid & strong, np.asarray(width2)
 
 

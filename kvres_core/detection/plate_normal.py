@@ -24,9 +24,9 @@ both against OpenCV ellipse fits (:func:`kvres_core.detection.ellipse_normal.ell
 Standard error: a delete-one-arc jackknife of the linearised fit (arcs of each ring in each
 image, so that errors shared along an arc count as they are), or ``C = s^2 f (J^T J)^-1``
 with f = 1 + 2 sum_k rho_k for the correlation rho_k of residuals k points apart along a ring
-(``jackknife=False``), plus a shared edge-model error (:data:`DEFAULT_SYSTEMATIC_PX`). The
-tilt's standard error is its 2 x 2
-block; azimuth and elevation errors follow by the chain rule.
+(``jackknife=False``), plus a shared edge-model error that grows with the ring's curvature in
+the image (:data:`DEFAULT_CURVATURE_PX2`, :data:`DEFAULT_SYSTEMATIC_PX`). The tilt's standard
+error is its 2 x 2 block; azimuth and elevation errors follow by the chain rule.
 
 Observability: near face-on the foreshortening changes with the square of the tilt, so the
 linearised error says little; a measurement is flagged not observable when the plate is seen
@@ -66,6 +66,7 @@ from kvres_core.detection.template import CameraLike
 from kvres_core.geometry.orientation import azimuth_elevation
 
 __all__ = [
+    "DEFAULT_CURVATURE_PX2",
     "DEFAULT_MAX_STDERR_DEG",
     "DEFAULT_MIN_RADIUS_PX",
     "DEFAULT_MIN_VIEW_ANGLE_DEG",
@@ -81,13 +82,24 @@ DEFAULT_MIN_VIEW_ANGLE_DEG = 10.0
 DEFAULT_MIN_RADIUS_PX = 4.0
 """An outer ring projecting smaller than this (either image) is too small to read a tilt from."""
 
-DEFAULT_SYSTEMATIC_PX = 0.04
-"""An edge-location error of the ring model shared along the rings (what blur, sampling and
-shading leave after the blur correction), pixels; it adds ``(systematic_px / radius_px)^2``
-per tilt component to the covariance, ``radius_px`` the outer ring's mean projected radius.
-The value is the one that makes the full-resolution standard errors cover the errors of a
-calibration run of ``benchmarks/bench_orientation.py`` (seed 15); the README reports the
-coverage on another seed."""
+DEFAULT_SYSTEMATIC_PX = 0.0
+"""The constant part of an edge-location error of the ring model shared along the rings (what
+blur, sampling and shading leave after the blur correction), pixels; with the part that
+grows with the ring's curvature (:data:`DEFAULT_CURVATURE_PX2`) it adds ``e^2 / radius_px^2``
+per tilt component to the covariance, ``e^2 = systematic_px^2 + (curvature_px2 /
+radius_px)^2`` and ``radius_px`` the outer ring's mean projected radius. On the synthetic
+world the curvature part alone accounts for it (see there)."""
+
+DEFAULT_CURVATURE_PX2 = 0.55
+"""The part of the shared edge-location error that grows with the ring's curvature in the
+image, ``curvature_px2 / radius_px`` pixels: the step across an edge is taken
+``edge_offset_px`` either side of it through a blur, so on a ring a few pixels across the
+located edge depends on the ring's bend beyond what the blur correction ``sigma^2 / 2 rho``
+takes out. The value is the one that makes the standard errors cover about 95 % of the errors
+at both resolutions on a calibration run of ``benchmarks/bench_orientation.py`` (seed 16:
+0.038 px at full resolution's 14 px outer rings, 0.076 px at half resolution's 7 px; a
+constant 0.04 px had covered 94-100 % at full resolution but 57-86 % at half); the README
+reports the coverage on another seed (15)."""
 
 DEFAULT_MAX_STDERR_DEG = 2.5
 """Tilts less certain than this (half the IDD's 5-degree specification) are not observable."""
@@ -319,6 +331,7 @@ def measure_plate_normal(
     correlation_lags: int = 8,
     jackknife: bool = True,
     systematic_px: float = DEFAULT_SYSTEMATIC_PX,
+    curvature_px2: float = DEFAULT_CURVATURE_PX2,
     min_view_angle_deg: float = DEFAULT_MIN_VIEW_ANGLE_DEG,
     min_radius_px: float = DEFAULT_MIN_RADIUS_PX,
     max_stderr_deg: float = DEFAULT_MAX_STDERR_DEG,
@@ -353,8 +366,10 @@ def measure_plate_normal(
         Lags of the residuals' correlation along a ring counted in the standard error.
     jackknife : bool
         The standard error by the arcs' jackknife (default) or by the correlation factor.
-    systematic_px : float
-        The shared edge-model error added to the standard error (module notes).
+    systematic_px, curvature_px2 : float
+        The shared edge-model error added to the standard error, its constant part (pixels)
+        and its part that grows with the ring's curvature (``curvature_px2 / radius_px``
+        pixels; :data:`DEFAULT_SYSTEMATIC_PX`, :data:`DEFAULT_CURVATURE_PX2`).
     min_view_angle_deg, min_radius_px, max_stderr_deg : float
         The observability limits (module notes).
 
@@ -372,6 +387,11 @@ def measure_plate_normal(
         raise ValueError(f"max_rounds must be at least 1, got {max_rounds!r}")
     if method not in ("edges", "score"):
         raise ValueError(f"method must be 'edges' or 'score', got {method!r}")
+    if not (systematic_px >= 0.0 and curvature_px2 >= 0.0):
+        raise ValueError(
+            f"systematic_px and curvature_px2 must be >= 0, got {systematic_px!r} and "
+            f"{curvature_px2!r}"
+        )
     imgs = [_as_float_image(image) for image in images]
     centre0 = as_float_array(centre_in_rover, (3,), name="centre_in_rover")
     normal0 = as_float_array(normal_in_rover, (3,), name="normal_in_rover")
@@ -388,7 +408,8 @@ def measure_plate_normal(
     return _measure_by_edges(
         imgs, cameras, fiducial, rings, centre0, normal0, basis, limits,
         edge_offset_px=edge_offset_px, max_rounds=max_rounds, tolerance_rad=tolerance_rad,
-        max_lag=correlation_lags, jackknife=jackknife, systematic_px=systematic_px,
+        max_lag=correlation_lags, jackknife=jackknife,
+        systematic_px=(systematic_px, curvature_px2),
     )  # fmt: skip
 
 
@@ -421,10 +442,13 @@ def _systematic_rad2(
     rings: Rings,
     centre: FloatArray,
     normal: FloatArray,
-    systematic_px: float,
+    systematic_px: tuple[float, float],
 ) -> FloatArray:
-    """The covariance (2, 2) a shared edge error of ``systematic_px`` adds to the tilt."""
-    if not systematic_px > 0.0:
+    """The covariance (2, 2) a shared edge error adds to the tilt: ``systematic_px`` is its
+    constant part (px) and the one over the ring's radius (px²), :data:`DEFAULT_SYSTEMATIC_PX`.
+    """
+    constant, curvature = systematic_px
+    if not (constant > 0.0 or curvature > 0.0):
         return np.zeros((2, 2))
     outer = plate_points(ring_layout_outer(rings), centre, np.eye(3), tilt_basis(normal))
     radii = [
@@ -434,7 +458,8 @@ def _systematic_rad2(
     radius = float(np.mean(radii))
     if not radius > 0.0:
         return np.full((2, 2), np.inf)
-    return (systematic_px / radius) ** 2 * np.eye(2)
+    edge_px2 = constant**2 + (curvature / radius) ** 2
+    return edge_px2 / radius**2 * np.eye(2)
 
 
 def _finish(
@@ -500,7 +525,7 @@ def _measure_by_edges(
     tolerance_rad: float,
     max_lag: int,
     jackknife: bool,
-    systematic_px: float,
+    systematic_px: tuple[float, float],
 ) -> PlateNormal:
     tilt = tilt_basis(normal0)
     x = np.zeros(_N_PARAMS)

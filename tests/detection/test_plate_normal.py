@@ -181,3 +181,78 @@ def test_normal_residual_angle_and_parts() -> None:
     assert r.angle_rad[1] == 0.0
     with pytest.raises(ValueError, match="kinematic must have shape"):
         normal_residual(np.zeros((2, 3)), np.zeros(3))
+
+
+def test_edge_width_is_read_from_the_profile_not_its_pixel_kinks() -> None:
+    from scipy.special import erf
+
+    from kvres_core.detection._ring_geometry import locate_edges
+
+    # a straight edge (bright left of x = 20.3) blurred by sigma = 0.8 px, sampled on pixels
+    sigma, e = 0.8, 0.75
+    x = np.arange(48.0)
+    row = 100.0 + 50.0 * (1.0 - erf((x - 20.3) / (np.sqrt(2.0) * sigma)))
+    image = np.tile(row, (40, 1))
+    uv = np.array([[20.0, y] for y in np.linspace(10.0, 30.0, 9)])
+    normal = np.tile([1.0, 0.0], (uv.shape[0], 1))
+    offset, valid, width2 = locate_edges(
+        image, uv, normal, np.ones(uv.shape[0]), half_width_px=2.0, edge_offset_px=e
+    )
+    assert np.all(valid) and np.all(np.abs(offset - 0.3) < 0.1)
+    # the analytic step profile D(s) = erf-difference, its curvature over the same span
+    span = 0.5
+
+    def profile(s: float) -> float:
+        return float(erf((s + e) / (np.sqrt(2) * sigma)) - erf((s - e) / (np.sqrt(2) * sigma)))
+
+    curvature = (profile(span) - 2 * profile(0.0) + profile(-span)) / span**2
+    expected = -profile(0.0) / curvature
+    # read over one 0.05 px grid step, the kinks of the interpolated profile made it 8x smaller
+    np.testing.assert_allclose(width2, expected, rtol=0.2)
+
+
+def test_half_resolution_standard_errors_cover_the_errors() -> None:
+    from tests.fiducial_scenes import downsample, half_model
+
+    left, right = half_model(LEFT), half_model(RIGHT)
+    rng = np.random.default_rng(21)
+    z, radii = [], []
+    for _ in range(10):
+        angle = rng.uniform(30.0, 55.0)
+        T = plate_pose(LEFT, uv=(512.0, 600.0), distance_m=0.55, view_angle_deg=angle, rng=rng)
+        images = [
+            add_noise(downsample(render(c, [FIDUCIAL], T, rng=rng)), rng) for c in (LEFT, RIGHT)
+        ]
+        truth = T[:3, :3] @ FIDUCIAL.unit_normal
+        start = perturb_pose(T, rng, translation_m=0.002, rotation_rad=np.radians(2.0))
+        result = measure_plate_normal(
+            images, [left, right], FIDUCIAL, centre_in_rover=apply_transform(start, FIDUCIAL.xyz_m),
+            normal_in_rover=start[:3, :3] @ FIDUCIAL.unit_normal,
+        )  # fmt: skip
+        assert result.ok and result.observable
+        error = result.tangent_basis @ truth  # the truth's tilt from the measured normal
+        z.append(error / np.sqrt(np.diag(result.covariance_rad2)))
+        radii.append(float(np.mean(result.radius_px)))
+    within = np.abs(np.array(z)) <= 2.0
+    assert 6.0 < np.median(radii) < 9.0  # outer rings of about 7 px, as in the missions
+    # about 95 % expected (drawn plates are kinder than the missions' ones: there a constant
+    # 0.04 px edge error covered 57-86 %, here it covers these 20 too)
+    assert np.count_nonzero(within) >= 17
+
+
+def test_edge_model_error_grows_with_the_rings_curvature() -> None:
+    from kvres_core.detection.plate_normal import DEFAULT_CURVATURE_PX2
+
+    scene = _scene(40.0, seed=5)
+    kw = {"centre_in_rover": _detected_centre(scene), "normal_in_rover": scene["start"]}
+    plain = measure_plate_normal(
+        scene["images"], [LEFT, RIGHT], FIDUCIAL, systematic_px=0.0, curvature_px2=0.0, **kw
+    )
+    shipped = measure_plate_normal(scene["images"], [LEFT, RIGHT], FIDUCIAL, **kw)
+    radius = float(np.mean(shipped.radius_px))
+    added = (DEFAULT_CURVATURE_PX2 / radius) ** 2 / radius**2  # (edge px / radius px)^2
+    np.testing.assert_allclose(
+        shipped.covariance_rad2 - plain.covariance_rad2, added * np.eye(2), rtol=1e-6, atol=1e-12
+    )
+    with pytest.raises(ValueError, match=r"curvature_px2 must be >= 0, got 0\.0 and -1\.0"):
+        measure_plate_normal(scene["images"], [LEFT, RIGHT], FIDUCIAL, curvature_px2=-1.0, **kw)
