@@ -456,24 +456,27 @@ def print_drawn(per_angle: int, seed: int) -> None:
         )
 
 
-FASTER_GRID = (10, 12, 14, 17, 20, 24, 28, 34, 40, 48, 56, 67, 80, 95, 113, 135, 160, 190)
-NULL_GRID = (20, 56, 113, 190)
+FASTER_GRID = (10, 14, 20, 28, 40, 56, 80, 113, 160, 226)
+NULL_GRID = (20, 56, 113, 226)
 
 
-def _found(result: Any, cause: Any, truth: float) -> bool:
-    """The top finding is ``cause`` (not a stand-in confounded with it) with the truth within
-    3 of its standard errors."""
+def _found(result: Any, cause: Any, truth: float) -> tuple[bool, bool]:
+    """Whether the top finding is ``cause`` (not a stand-in confounded with it) with the truth
+    within 3 of its standard errors; and whether, besides, no other cause is confounded with
+    it (the data tell it apart from, say, joint 5's link length)."""
     if not result.findings or result.findings[0].cause != cause:
-        return False
+        return False, False
     top = result.findings[0]
-    return bool(abs(float(top.estimate[0]) - truth) <= 3.0 * float(top.stderr[0]))
+    found = bool(abs(float(top.estimate[0]) - truth) <= 3.0 * float(top.stderr[0]))
+    return found, found and not top.confounded_with
 
 
 def print_found_faster(
     seeds: int, *, sizes_mrad: tuple[float, ...], noise_px: float, normal_deg: float
 ) -> None:
-    """Poses needed until the diagnosis finds a hidden wrist offset, with and without the
-    orientation observations (module docs), and false findings on null missions.
+    """Poses needed until the diagnosis finds a hidden wrist offset, and until it tells it
+    apart from every other cause, with and without the orientation observations (module
+    docs); and false findings on null missions.
 
     Each seed's poses are one mission of ``FASTER_GRID[-1]`` poses taken in a random order, so
     that a mission of n poses is the first n of them (nested, as a mission grows)."""
@@ -487,8 +490,8 @@ def print_found_faster(
     fiducials = _rig().fiducials
     cause = Cause.make("joint_offset", joint=5)
     t0 = time.perf_counter()
-    needed: dict[tuple[float, bool], list[float]] = {}
-    se_ratio: dict[float, list[float]] = {}
+    # (size, criterion, with orientation) -> poses needed per seed
+    needed: dict[tuple[float, int, bool], list[float]] = {}
     null_found = {False: 0, True: 0}
     null_trials = 0
     for size in (*sizes_mrad, 0.0):
@@ -503,12 +506,11 @@ def print_found_faster(
             assert w.left is not None and w.right is not None
             model_set = ModelSet("atlo", w.left, w.right)
             order = np.random.default_rng(seed).permutation(FASTER_GRID[-1])
-            first = {False: math.inf, True: math.inf}
-            stderr = {False: math.nan, True: math.nan}
+            first = {(k, use): math.inf for k in (0, 1) for use in (False, True)}
             for n in FASTER_GRID if size > 0.0 else NULL_GRID:
                 meas = scene.measurements.subset(np.sort(order[:n]))
                 for use in (False, True):
-                    if size > 0.0 and math.isfinite(first[use]):
+                    if size > 0.0 and math.isfinite(first[(1, use)]):
                         continue
                     result = diagnose(
                         meas, arm=w.arm, fiducials=fiducials, model_set=model_set, seed=seed,
@@ -517,28 +519,15 @@ def print_found_faster(
                     if size == 0.0:
                         null_found[use] += int(bool(result.findings))
                         null_trials += int(use)
-                    elif _found(result, cause, truth):
-                        first[use] = n
-                        if result.findings[0].cause == cause:
-                            stderr[use] = float(result.findings[0].stderr[0])
+                        continue
+                    for k, ok in enumerate(_found(result, cause, truth)):
+                        if ok and not math.isfinite(first[(k, use)]):
+                            first[(k, use)] = n
                 if size > 0.0 and all(math.isfinite(v) for v in first.values()):
                     break
             if size > 0.0:
-                for use in (False, True):
-                    needed.setdefault((size, use), []).append(first[use])
-                # at the same poses (the first found by both): se ratio squared = poses ratio
-                n_both = int(max(first.values())) if all(map(math.isfinite, first.values())) else 0
-                if n_both:
-                    meas = scene.measurements.subset(np.sort(order[:n_both]))
-                    ses = []
-                    for use in (False, True):
-                        result = diagnose(
-                            meas, arm=w.arm, fiducials=fiducials, model_set=model_set,
-                            seed=seed, orientation=use,
-                        )  # fmt: skip
-                        top = [f for f in result.findings if f.cause == cause]
-                        ses.append(float(top[0].stderr[0]) if top else math.nan)
-                    se_ratio.setdefault(size, []).append((ses[0] / ses[1]) ** 2)
+                for key, value in first.items():
+                    needed.setdefault((size, *key), []).append(value)
     print(
         f"\nFound faster, through the diagnosis: hidden wrist (joint 5) offset, {seeds} seeds, "
         f"image noise {noise_px} px, normals {normal_deg} deg per tilt component, nested "
@@ -546,10 +535,10 @@ def print_found_faster(
         "\n"
     )
     print(
-        "| offset mrad (deg) | poses needed, position (median) | position + orientation "
-        "| poses ratio | (se position / se both)^2 | per seed |"
+        "| offset mrad (deg) | poses until | position (median) | position + orientation "
+        "| per seed |"
     )
-    print("|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|")
 
     def cell(values: list[float]) -> str:
         finite = [v for v in values if math.isfinite(v)]
@@ -557,23 +546,19 @@ def print_found_faster(
         text = f"{med:.0f}" if math.isfinite(med) else f"> {FASTER_GRID[-1]}"
         return f"{text} (found in {len(finite)} of {len(values)})"
 
+    labels = ("the top finding, truth within 3 se", "... and confounded with no other cause")
     for size in sizes_mrad:
-        pos, both = needed[(size, False)], needed[(size, True)]
-        pairs = ", ".join(
-            f"{a:.0f}->{b:.0f}" if math.isfinite(a) and math.isfinite(b) else f"{a}->{b}"
-            for a, b in zip(pos, both, strict=True)
-        )
-        ratios = [a / b for a, b in zip(pos, both, strict=True) if math.isfinite(a * b)]
-        ratio = f"{np.median(ratios):.2f} x" if ratios else "-"
-        info = [r for r in se_ratio.get(size, []) if math.isfinite(r)]
-        info_cell = f"{np.median(info):.2f} x" if info else "-"
-        deg = math.degrees(size * 1e-3)
-        print(
-            f"| {size} ({deg:.3f}) | {cell(pos)} | {cell(both)} | {ratio} | {info_cell} | {pairs} |"
-        )
+        for k, label in enumerate(labels):
+            pos, both = needed[(size, k, False)], needed[(size, k, True)]
+            pairs = ", ".join(
+                f"{a:.0f}->{b:.0f}".replace("inf", f">{FASTER_GRID[-1]}")
+                for a, b in zip(pos, both, strict=True)
+            )
+            deg = math.degrees(size * 1e-3)
+            print(f"| {size} ({deg:.3f}) | {label} | {cell(pos)} | {cell(both)} | {pairs} |")
     print(
-        f"\nnull missions ({null_trials} missions of {NULL_GRID} poses): "
-        f"with a finding, position {null_found[False]}, position + orientation {null_found[True]}"
+        f"\nnull missions ({null_trials} missions of {NULL_GRID} poses): with a finding, "
+        f"position {null_found[False]}, position + orientation {null_found[True]}"
     )
 
 

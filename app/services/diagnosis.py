@@ -14,6 +14,7 @@ new arm model and/or camera model set of the dataset's rig, selectable wherever 
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -40,7 +41,11 @@ from app.services.model_sets import (
     model_texts,
     store_model_set,
 )
-from app.services.orientation import orientation_observation, orientation_rows_of
+from app.services.orientation import (
+    measured_normal,
+    orientation_observation,
+    orientation_rows_of,
+)
 from kvres_core.arm.kinematics import arm_from_dict, arm_to_dict
 from kvres_core.camera import CAHV, CAHVOR, CAHVORE, format_model
 from kvres_core.detection.fiducials import fiducials_from_json
@@ -109,6 +114,7 @@ def plan_diagnose(session: Session, job: Job, context: JobContext) -> Plan:
                 "orientation_rad": orientation_observation(
                     session=session, detection_id=detection_id
                 ),
+                "normal": measured_normal(session=session, detection_id=detection_id),
                 "pose_key": pose.pose_key,
                 "sol": pose.sol,
                 "half": pose.resolution == "half",
@@ -157,6 +163,14 @@ def _measurements(rows: list[dict[str, Any]]) -> Measurements:
         lmst_h=column("lmst_h"),
         temperature_c=column("temperature_c"),
         pose_id=tuple(r["pose_key"] for r in rows),
+        normal_in_rover=np.array(
+            [[math.nan] * 3 if r.get("normal") is None else r["normal"][:3] for r in rows],
+            dtype=np.float64,
+        ).reshape(-1, 3),
+        normal_stderr_rad=np.array(
+            [math.nan if r.get("normal") is None else r["normal"][3] for r in rows],
+            dtype=np.float64,
+        ),
     )
 
 

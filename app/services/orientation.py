@@ -33,6 +33,7 @@ __all__ = [
     "OrientationOut",
     "dataset_orientation_spec_deg",
     "detection_orientation",
+    "measured_normal",
     "orientation_observation",
     "orientation_rows_of",
     "orientation_trend",
@@ -226,6 +227,22 @@ def orientation_observation(*, session: Session, detection_id: int | None) -> li
         return None
     parts = (row.angle_rad, row.azimuth_rad, row.elevation_rad)
     return [math.nan if v is None else float(v) for v in parts]
+
+
+def measured_normal(*, session: Session, detection_id: int | None) -> list[float] | None:
+    """The detection's measured unit normal (rover frame) and the standard error of one tilt
+    component, ``[nx, ny, nz, stderr_rad]``, when an observable normal was measured: what the
+    diagnosis takes as observations beside the image positions."""
+    if detection_id is None:
+        return None
+    row = session.scalars(
+        select(Orientation).where(Orientation.detection_id == detection_id)
+    ).one_or_none()
+    if row is None or not row.observable or row.normal is None or row.stderr_rad is None:
+        return None
+    normal = np.asarray(row.normal, dtype=np.float64)
+    normal = normal / np.linalg.norm(normal)
+    return [*(float(v) for v in normal), float(row.stderr_rad)]
 
 
 def orientation_rows_of(rows: Sequence[dict[str, Any]]) -> np.ndarray | None:

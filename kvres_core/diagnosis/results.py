@@ -25,9 +25,11 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from kvres_core._types import FloatArray
 from kvres_core.arm.kinematics import ArmModel, write_arm
 from kvres_core.camera import CameraModel
 from kvres_core.detection.fiducials import Fiducial
+from kvres_core.detection.plate_normal import PlateNormal
 from kvres_core.diagnosis.causes import world_from_models
 from kvres_core.diagnosis.diagnose import diagnose
 from kvres_core.diagnosis.findings import Diagnosis, held_out_summary
@@ -61,11 +63,13 @@ def measurements_from_results(
     """The accepted detections of ``results`` as image measurements, one row per fiducial.
 
     Rows are in the order of the results; each carries its pose's joint angles, sol,
-    resolution, attitude (level when the pose has none), local time and temperature. Returns
-    None when no detection was accepted.
+    resolution, attitude (level when the pose has none), local time and temperature, and the
+    plate's measured normal with its standard error where it was observable (NaN elsewhere),
+    which the diagnosis uses as observations too. Returns None when no detection was accepted.
     """
     poses = {p.pose_id: p for p in dataset.poses}
     rows: list[tuple[Any, ...]] = []
+    normals: list[tuple[FloatArray, float]] = []
     for result in results:
         pose = poses.get(result.pose_id)
         if pose is None:
@@ -74,6 +78,7 @@ def measurements_from_results(
             if not f.accepted:
                 continue
             rows.append((pose, f.fiducial, f.left.detected_uv, f.right.detected_uv))
+            normals.append(_observable_normal(f.plate_normal))
     if not rows:
         return None
     poses_of = [p for p, *_ in rows]
@@ -90,7 +95,17 @@ def measurements_from_results(
         lmst_h=np.array([_or_nan(p.lmst_h) for p in poses_of]),
         temperature_c=np.array([_or_nan(p.temperature_c) for p in poses_of]),
         pose_id=tuple(p.pose_id for p in poses_of),
+        normal_in_rover=np.array([n for n, _ in normals], dtype=np.float64),
+        normal_stderr_rad=np.array([se for _, se in normals], dtype=np.float64),
     )
+
+
+def _observable_normal(measured: PlateNormal | None) -> tuple[FloatArray, float]:
+    """A detection's measured normal and its standard error, or NaN when not observable."""
+    if measured is None or not measured.observable:
+        return np.full(3, np.nan), math.nan
+    normal = np.asarray(measured.normal_in_rover, dtype=np.float64)
+    return normal / np.linalg.norm(normal), float(measured.stderr_rad)
 
 
 @dataclass(frozen=True, eq=False)
