@@ -74,6 +74,8 @@ def test_measure_oblique_plate_recovers_normal_to_a_fraction_of_a_degree(
 
 
 def test_measure_standard_error_grows_towards_face_on() -> None:
+    # the fit's own error (the shared edge-model term, which follows the ring's size and bend
+    # in the image rather than the view angle, left out)
     stderr = []
     for angle in (15.0, 30.0, 55.0):
         scene = _scene(angle, 7)
@@ -83,6 +85,8 @@ def test_measure_standard_error_grows_towards_face_on() -> None:
             FIDUCIAL,
             centre_in_rover=scene["centre"],
             normal_in_rover=scene["start"],
+            systematic_px=0.0,
+            curvature_px2=0.0,
         )
         assert result.ok
         stderr.append(result.stderr_rad)
