@@ -1,7 +1,8 @@
 """The plate's measured normal against the truth, by view angle: rings fitted vs ellipse fits.
 
     python benchmarks/bench_orientation.py [--poses 60] [--seed 15] [--data DIR] [--score]
-                                           [--lab-poses 18] [--drawn 8]
+                                           [--lab-poses 18] [--drawn 8] [--face-on 8]
+    python benchmarks/bench_orientation.py --found-faster 4 [--sizes-mrad 1.0,3.0]
 
 Two simulated missions (``kvres_core.sim``, default nuisances), one at full and one at half
 resolution, ``--poses`` poses each, are rendered into ``--data`` (a temporary folder by
@@ -34,6 +35,10 @@ Table I analogue on a rendered lab session (``--lab-poses``, 0 skips it): the tr
 orientation errors against each plate's rings alone
 (:func:`kvres_core.report.orientation_table.plate_table_one`), through the pipeline. And plates
 drawn at set view angles from face-on (``--drawn`` per angle, 0 skips), which the missions lack.
+With ``--face-on N`` (default 8, 0 skips) the main table gets rows of plates rendered near
+face-on (``FACE_ON_DEG`` from the left camera's line of sight) through the mission's own true
+cameras at both resolutions, at the distances and image places of the mission's plates, with
+the baseline measured on the same images; flagged ones are kept and counted.
 
 ``--found-faster SEEDS`` measures the same question through the diagnosis itself
 (:func:`kvres_core.diagnosis.diagnose.diagnose`, on ``tests/diagnose_scenes.py``'s synthetic
