@@ -19,10 +19,12 @@ computes and the others read what was kept; ``--endpoint summary_after_verdict``
 ``scoring_after_verdict`` time them right after an (untimed) verdict instead, each request
 computing again.
 
-Printed per database: p50 / p95 / p99 in ms per endpoint and concurrency, and the server's
-peak RSS. A request answered with an error, or not answered within ``--timeout`` seconds, is
+Printed per database: each endpoint's first request (timed apart: it computes what the
+server keeps), then p50 / p95 / p99 in ms per endpoint and concurrency, and the server's peak
+RSS. A request answered with an error, or not answered within ``--timeout`` seconds, is
 timed and counted (``errors``), not retried.
-``--json FILE`` writes the same figures (each cell also has ``errors``):
+``--json FILE`` writes the same figures (each cell also has ``errors``, each endpoint
+``first_ms``):
 ``{"poses": N, "databases": {"sqlite": {"rss_mb": .., "endpoints": {NAME: {"c1": {"p50_ms": ..,
 "p95_ms": .., "p99_ms": ..}, "c8": {...}}}}, "postgresql": {...}}}``.
 """
@@ -325,6 +327,26 @@ def _percentiles(seconds: list[float]) -> dict[str, float]:
     return {f"p{q}_ms": round(float(np.percentile(ms, q)), 2) for q in (50, 95, 99)}
 
 
+def _first(
+    base: str,
+    cookies: httpx.Cookies,
+    headers: dict[str, str],
+    timeout_s: float,
+    call: Callable[[httpx.Client, int], httpx.Response],
+    k: int,
+) -> float | None:
+    """The endpoint's first request, timed apart (ms; None when it failed): it computes what
+    the server then keeps until the next write, so the c1 and c8 cells time the requests after
+    it and the ``*_after_verdict`` endpoints the cost after a write."""
+    with httpx.Client(base_url=base, cookies=cookies, headers=headers, timeout=timeout_s) as c:
+        t0 = time.perf_counter()
+        try:
+            ok = call(c, k).status_code < 400
+        except httpx.HTTPError:
+            ok = False
+        return round((time.perf_counter() - t0) * 1000.0, 2) if ok else None
+
+
 def measure(
     base: str,
     ids: dict[str, Any],
@@ -349,7 +371,9 @@ def measure(
     counter = iter(range(10**9))
     lock = threading.Lock()
     for name in endpoints:
-        out[name] = {}
+        first = _first(base, cookies, headers, timeout_s, calls[name], next(counter))
+        out[name] = {"first_ms": first}
+        print(f"  {name} first request: {out[name]['first_ms']} ms", flush=True)
         for level in (1, 8):
             clients = [
                 httpx.Client(base_url=base, cookies=cookies, headers=headers, timeout=timeout_s)
@@ -445,16 +469,17 @@ def main() -> None:
         f"\n{args.poses} poses; p50 / p95 / p99 ms; {args.requests} requests per cell;"
         f" queue limit={page} (the review page's), queue500 limit=500\n"
     )
-    print("| database | endpoint | c1 | c8 |")
-    print("|---|---|---|---|")
+    print("| database | endpoint | first request | c1 | c8 |")
+    print("|---|---|---|---|---|")
     for kind, figures in result["databases"].items():
         for name in names:
+            cell = figures["endpoints"][name]
             cells = [
-                " / ".join(f"{figures['endpoints'][name][c][f'p{q}_ms']:.0f}" for q in (50, 95, 99))
-                for c in ("c1", "c8")
+                " / ".join(f"{cell[c][f'p{q}_ms']:.0f}" for q in (50, 95, 99)) for c in ("c1", "c8")
             ]
-            print(f"| {kind} | {name} | {cells[0]} | {cells[1]} |")
-        print(f"| {kind} | server peak RSS | {figures['rss_mb']:.0f} MB | |")
+            first = "failed" if cell["first_ms"] is None else f"{cell['first_ms']:.0f}"
+            print(f"| {kind} | {name} | {first} | {cells[0]} | {cells[1]} |")
+        print(f"| {kind} | server peak RSS | | {figures['rss_mb']:.0f} MB | |")
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2))
 
