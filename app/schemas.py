@@ -236,7 +236,11 @@ class ReviewIn(BaseModel):
 
 
 class ReviewUndoIn(BaseModel):
-    version: int = Field(ge=1, description="the version of your review to undo")
+    version: int = Field(
+        ge=1,
+        description="your review's current version, or the version of the change to take back "
+        "(as listed by GET /reviews/mine/undoable)",
+    )
 
 
 class ReviewOut(_Orm):
@@ -259,10 +263,10 @@ class ReviewUndoOut(RootModel[ReviewOut | None]):
 
 
 class UndoableVerdictOut(BaseModel):
-    """One of your verdicts that an undo can still take back, and its pose."""
+    """One change of your verdict that an undo can still take back, and its pose."""
 
     detection_id: int
-    version: int = Field(description="the version an undo of this verdict names")
+    version: int = Field(description="the version of the change, which its undo names")
     verdict: str
     comment: str
     updated_at: UtcDatetime

@@ -11,6 +11,7 @@ verdict reopens a standing adjudication; the detection's consensus is recomputed
 
 from __future__ import annotations
 
+import datetime as dt
 from dataclasses import dataclass
 from typing import Literal
 
@@ -116,24 +117,64 @@ def review_detection(
     return review
 
 
+def _undo_marks(session: Session, review: Review) -> dict[int, int]:
+    """The versions of ``review`` an undo made, each with the version whose change it undid
+    (an undo's version reads as the review stood before that change)."""
+    events = session.scalars(
+        select(AuditEvent).where(
+            AuditEvent.action == "undo",
+            AuditEvent.user_id == review.user_id,
+            AuditEvent.detection_id == review.detection_id,
+            AuditEvent.at >= review.created_at,  # not the undos of a review withdrawn before
+        )
+    )
+    return {
+        int(e.detail["version"]): int(e.detail["undid_version"])
+        for e in events
+        if e.detail.get("review_id", review.id) == review.id
+        and "version" in e.detail
+        and "undid_version" in e.detail
+    }
+
+
+def _changes_in_force(review: Review, marks: dict[int, int]) -> list[int]:
+    """The versions whose changes make ``review`` what it is now, newest first: what undo after
+    undo takes back in turn (a version an undo made is not a change, and the changes it took
+    back are not in force any more)."""
+    standing = {0: 0}  # version -> the change that made the review as it stood then (0: none)
+    for version in range(1, review.version + 1):
+        undid = marks.get(version)
+        standing[version] = version if undid is None else standing.get(undid - 1, 0)
+    chain: list[int] = []
+    change = standing[review.version]
+    while change > 0:
+        chain.append(change)
+        change = standing[change - 1]
+    return chain
+
+
 def undo_review(
     *, session: Session, detection: Detection, user: User, version: int
 ) -> Review | None:
-    """Undo the change that made ``version`` of ``user``'s review of ``detection``.
+    """Undo the last change in force of ``user``'s review of ``detection``.
 
-    The review goes back to its verdict and comment of ``version - 1`` (a new version, so the
-    history shows both the change and its undo); undoing a first verdict withdraws the review
-    (None), kept as a :class:`~app.models.ReviewWithdrawal`. 409 when the review has changed
-    since ``version``.
+    ``version`` names the review's current version, or the version whose change an undo takes
+    back (what :func:`undoable_verdicts` lists): after an undo the next undo takes back the
+    change before, and so on through every change of the review. The review goes back to its
+    verdict and comment before that change (a new version, so the history shows both the
+    change and its undo); taking back the first verdict withdraws the review (None), kept as a
+    :class:`~app.models.ReviewWithdrawal`. 409 when ``version`` is neither (the review changed).
     """
     review = session.scalars(
         select(Review).where(Review.detection_id == detection.id, Review.user_id == user.id)
     ).one_or_none()
     if review is None:
         raise AppError("not_found", what="your review of detection", id=detection.id)
-    if review.version != version:
+    chain = _changes_in_force(review, _undo_marks(session, review))
+    change = chain[0] if chain else review.version
+    if version not in (review.version, change):
         raise AppError("review_changed", id=detection.id, current=review.version, version=version)
-    if version <= 1:
+    if change <= 1:
         session.add(
             ReviewWithdrawal(
                 review_id=review.id,
@@ -160,13 +201,14 @@ def undo_review(
         return None
     before = session.scalars(
         select(ReviewEvent)
-        .where(ReviewEvent.review_id == review.id, ReviewEvent.version == version - 1)
+        .where(ReviewEvent.review_id == review.id, ReviewEvent.version == change - 1)
         .order_by(ReviewEvent.id.desc())
     ).first()
     if before is None:
         raise AppError(
-            "not_found", what=f"version {version - 1} of the review of detection", id=detection.id
+            "not_found", what=f"version {change - 1} of the review of detection", id=detection.id
         )
+    review_id = review.id
     restored = review_detection(
         session=session,
         detection=detection,
@@ -179,31 +221,36 @@ def undo_review(
         user=user,
         action="undo",
         detection=detection,
-        detail={"undid_version": version, "version": restored.version},
+        detail={"undid_version": change, "version": restored.version, "review_id": review_id},
     )
     return restored
 
 
 @dataclass(frozen=True)
 class UndoableVerdict:
-    """One of a reviewer's verdicts that :func:`undo_review` can still undo, and its pose."""
+    """One change of a reviewer's verdict that :func:`undo_review` can still take back (its
+    version, verdict, comment and time), and its pose."""
 
-    review: Review
+    detection_id: int
+    version: int
+    verdict: str
+    comment: str
+    given_at: dt.datetime
     sol: int
     pose_key: str
 
 
 def undoable_verdicts(*, session: Session, user: User, limit: int = 20) -> list[UndoableVerdict]:
-    """``user``'s last verdicts, newest first, that an undo can take back (what Ctrl+Z goes
-    back through, across page loads and sessions).
+    """``user``'s last verdict changes that undo after undo takes back, newest first (what
+    Ctrl+Z goes back through, across page loads and sessions).
 
-    A verdict is one while it is the current version of the reviewer's review: a later change
-    replaces it, an undo takes it off (the version an undo made is not itself a verdict to
-    undo: the audit history marks it), and a carried-over verdict was never given here.
+    Every change in force of each review is one: a review changed three times lists three,
+    and the next undo of it takes back the newest. A version an undo made is not a change to
+    undo, the changes undone are not in force, and a carried-over verdict was never given here.
     """
     out: list[UndoableVerdict] = []
     chunk, offset = max(limit, 50), 0
-    while len(out) < limit:
+    while True:
         rows = session.execute(
             select(Review, Pose.sol, Pose.pose_key)
             .join(Detection, Detection.id == Review.detection_id)
@@ -213,24 +260,36 @@ def undoable_verdicts(*, session: Session, user: User, limit: int = 20) -> list[
             .offset(offset)
             .limit(chunk)
         ).all()
-        if not rows:
-            break
         offset += chunk
-        undos = {
-            (e.detection_id, int(e.detail.get("version", 0)))
-            for e in session.scalars(
-                select(AuditEvent).where(
-                    AuditEvent.action == "undo",
-                    AuditEvent.user_id == user.id,
-                    AuditEvent.detection_id.in_([r.detection_id for r, _, _ in rows]),
+        for review, sol, key in rows:
+            chain = _changes_in_force(review, _undo_marks(session, review))
+            events = {
+                e.version: e
+                for e in session.scalars(
+                    select(ReviewEvent).where(
+                        ReviewEvent.review_id == review.id, ReviewEvent.version.in_(chain)
+                    )
                 )
-            )
-        }
-        out += [
-            UndoableVerdict(review, int(sol), str(key))
-            for review, sol, key in rows
-            if (review.detection_id, review.version) not in undos
-        ]
+            }
+            out += [
+                UndoableVerdict(
+                    review.detection_id,
+                    v,
+                    events[v].verdict,
+                    events[v].comment,
+                    events[v].created_at,
+                    int(sol),
+                    str(key),
+                )
+                for v in chain
+                if v in events
+            ]
+        out.sort(key=lambda u: (u.given_at, u.detection_id, u.version), reverse=True)
+        # a review not read yet changed last before its updated_at: stop when none can rank
+        if len(rows) < chunk or (
+            len(out) >= limit and out[limit - 1].given_at >= rows[-1][0].updated_at
+        ):
+            break
     return out[:limit]
 
 

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import threading
+from typing import Any
 
 from fastapi.testclient import TestClient
 from sqlalchemy import select
@@ -173,7 +174,7 @@ def test_undo_a_first_review_withdraws_it(client: TestClient) -> None:
     ]
 
 
-def test_undoable_verdicts_are_the_last_ones_not_yet_undone_newest_first(
+def test_undoable_verdicts_are_every_change_not_yet_undone_newest_first(
     client: TestClient,
 ) -> None:
     rows = add_detection_rows(client, poses=4)
@@ -190,14 +191,58 @@ def test_undoable_verdicts_are_the_last_ones_not_yet_undone_newest_first(
     last = _review(client, c, "found")
     url = "/api/v1/reviews/mine/undoable"
     listed = client.get(url).json()
-    assert [(v["detection_id"], v["version"], v["verdict"]) for v in listed] == [
-        (c, 1, "found"),
-        (b, 2, "unsure"),
-        (a, 1, "found"),
+    assert [(v["detection_id"], v["version"], v["verdict"], v["comment"]) for v in listed] == [
+        (c, 1, "found", ""),
+        (b, 2, "unsure", ""),
+        (b, 1, "not_found", "glint"),  # the change before: a second undo of b takes it back
+        (a, 1, "found", ""),
     ]
-    # undoing goes back through them: an undone verdict, and the version its undo made, drop out
+    # undoing goes back through them: an undone change, and the version its undo made, drop out
     client.post(f"/api/v1/detections/{c}/reviews/undo", json={"version": last["version"]})
     client.post(f"/api/v1/detections/{b}/reviews/undo", json={"version": changed["version"]})
-    assert [v["detection_id"] for v in client.get(url).json()] == [a]
-    assert [v["detection_id"] for v in client.get(url, params={"limit": 1}).json()] == [a]
+    listed = client.get(url).json()
+    assert [(v["detection_id"], v["version"]) for v in listed] == [(b, 1), (a, 1)]
+    assert [v["detection_id"] for v in client.get(url, params={"limit": 1}).json()] == [b]
     assert client.get(url, params={"limit": 0}).status_code == 422
+
+
+def test_undo_after_undo_walks_back_through_every_change_of_a_review(
+    client: TestClient,
+) -> None:
+    rows = add_detection_rows(client)
+    make_user(client, "rev")
+    login(client, "rev")
+    detection_id = rows["detection_ids"][0]
+    reviews = f"/api/v1/detections/{detection_id}/reviews"
+    _review(client, detection_id, "found", "rings clear")
+    _review(client, detection_id, "not_found", "glint")
+    third = _review(client, detection_id, "unsure", "shadow?")
+
+    def undo(version: int) -> Any:
+        response = client.post(f"{reviews}/undo", json={"version": version})
+        assert response.status_code == 200, response.text
+        return response.json()
+
+    back = undo(third["version"])  # takes back "unsure"
+    assert (back["verdict"], back["comment"], back["version"]) == ("not_found", "glint", 4)
+    back = undo(back["version"])  # the current version names the change before it: "not_found"
+    assert (back["verdict"], back["comment"], back["version"]) == ("found", "rings clear", 5)
+    # the version the undo made is not itself a change to take back: "not_found" is undone
+    stale = client.post(f"{reviews}/undo", json={"version": 4})
+    assert stale.status_code == 409
+    assert undo(1) is None  # the first verdict, named by its version: the review is withdrawn
+    assert client.get(reviews).json() == []
+    assert client.get("/api/v1/reviews/mine/undoable").json() == []
+
+    # a redo gives the verdict again; after a new change the undos stop at it, not before
+    _review(client, detection_id, "found", "rings clear")
+    _review(client, detection_id, "not_found", "glint")
+    back = undo(2)
+    assert (back["verdict"], back["version"]) == ("found", 3)
+    _review(client, detection_id, "unsure")  # a new change after the undo: version 4
+    back = undo(4)
+    assert (back["verdict"], back["version"]) == ("found", 5)
+    listed = client.get("/api/v1/reviews/mine/undoable").json()
+    assert [(v["version"], v["verdict"]) for v in listed] == [(1, "found")]
+    assert undo(5) is None
+    assert client.get(reviews).json() == []

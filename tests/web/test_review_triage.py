@@ -260,6 +260,10 @@ def test_undo_and_k_go_back_through_verdicts_of_earlier_page_loads(
     _wait_shown(page, ids[1])
     _toast_says(page, "undone: not found")
     assert reviewer.my_reviews(ids[1]) == []
+    page.keyboard.press("Control+z")  # the first pose's first verdict, older than both
+    _wait_shown(page, ids[0])
+    _toast_says(page, "undone: found")
+    assert reviewer.my_reviews(ids[0]) == []
     page.keyboard.press("Control+z")
     _toast_says(page, "nothing to undo")
 
@@ -267,7 +271,61 @@ def test_undo_and_k_go_back_through_verdicts_of_earlier_page_loads(
     page.wait_for_selector("#viewer[data-state='ready']")
     page.keyboard.press("Control+z")
     _toast_says(page, "nothing to undo")
-    assert [(r["verdict"], r["version"]) for r in reviewer.my_reviews(ids[0])] == [("found", 3)]
+    assert reviewer.my_reviews(ids[0]) == []
+
+
+def _mine(reviewer: Reviewer, detection_id: int) -> list[tuple[str, str]]:
+    return [(r["verdict"], r["comment"]) for r in reviewer.my_reviews(detection_id)]
+
+
+def test_undo_and_redo_walk_every_change_of_a_pose_verdict_in_turn(
+    page: Any, live_server: LiveServer, reviewer: Reviewer
+) -> None:
+    ids = _all_ids(reviewer)
+    _open_all(page, live_server, reviewer)
+    changes = [("f", "found", "rings clear"), ("n", "not_found", "a glint"), ("u", "unsure", "")]
+    for key, _, comment in changes:  # three changes of the first pose's verdict
+        _wait_shown(page, ids[0])
+        page.fill("#comment", comment)
+        page.keyboard.press("Escape")
+        page.keyboard.press(key)
+        _wait_shown(page, ids[1])
+        _toast_says(page, "Undo")
+        page.keyboard.press("k")
+    _wait_shown(page, ids[0])
+    assert _mine(reviewer, ids[0]) == [("unsure", "")]
+
+    # Ctrl+Z after Ctrl+Z takes back each change in turn, down to no verdict at all
+    for verdict, before in (("unsure", "not_found"), ("not found", "found"), ("found", None)):
+        page.keyboard.press("Control+z")
+        _toast_says(page, f"undone: {verdict} on")
+        _wait_shown(page, ids[0])
+        want = [(before, dict((v, c) for _, v, c in changes)[before])] if before else []
+        page.wait_for_function("document.getElementById('toast').textContent.includes('Redo')")
+        assert _mine(reviewer, ids[0]) == want
+    page.keyboard.press("Control+z")
+    _toast_says(page, "nothing to undo")
+
+    # redo gives them again, oldest undone last, with their comments; then nothing is left
+    for key, (_, verdict, comment) in zip(
+        ("Control+Shift+z", "Control+y", "Control+y"), changes, strict=True
+    ):
+        page.keyboard.press(key)
+        _toast_says(page, f"redone: {verdict.replace('_', ' ')} on")
+        _wait_shown(page, ids[0])
+        assert _mine(reviewer, ids[0]) == [(verdict, comment)]
+    page.keyboard.press("Control+y")
+    _toast_says(page, "nothing to redo")
+
+    page.reload()  # after a reload, Ctrl+Z still walks back through every change
+    page.wait_for_selector("#viewer[data-state='ready']")
+    for verdict, before in (("unsure", "not_found"), ("not found", "found"), ("found", None)):
+        page.keyboard.press("Control+z")
+        _toast_says(page, f"undone: {verdict} on")
+        page.wait_for_function("document.getElementById('toast').textContent.includes('Redo')")
+        assert [r for r, _ in _mine(reviewer, ids[0])] == ([before] if before else [])
+    page.keyboard.press("Control+z")
+    _toast_says(page, "nothing to undo")
 
 
 def test_zoom_and_pan_keep_both_cameras_on_the_same_fiducial_offset(

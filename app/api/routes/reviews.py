@@ -33,15 +33,16 @@ mine_router = APIRouter(prefix="/reviews", tags=["reviews"])
 def read_my_undoable(
     session: SessionDep, user: CurrentUser, limit: Annotated[int, Query(ge=1, le=200)] = 20
 ) -> list[UndoableVerdictOut]:
-    """Your last verdicts that an undo can still take back, newest first: the review page's
-    undo goes back through them after a reload."""
+    """Your last verdict changes that undo after undo can still take back, newest first (every
+    change in force of a review changed several times): the review page's undo goes back
+    through them after a reload."""
     return [
         UndoableVerdictOut(
-            detection_id=v.review.detection_id,
-            version=v.review.version,
-            verdict=v.review.verdict,
-            comment=v.review.comment,
-            updated_at=v.review.updated_at,
+            detection_id=v.detection_id,
+            version=v.version,
+            verdict=v.verdict,
+            comment=v.comment,
+            updated_at=v.given_at,
             sol=v.sol,
             pose_key=v.pose_key,
         )
@@ -64,7 +65,9 @@ def add_review(
 def undo_my_review(
     session: SessionDep, user: CurrentUser, detection: DetectionDep, body: ReviewUndoIn
 ) -> ReviewUndoOut:
-    """Undo the user's change that made ``version``: the review as before it (null: none)."""
+    """Undo the user's last change in force of the review (``version``: the review's current
+    version, or the version of that change): the review as before it (null: none). Undo after
+    undo goes back through every change."""
     review = undo_review(session=session, detection=detection, user=user, version=body.version)
     return ReviewUndoOut(None if review is None else review_out(review))
 

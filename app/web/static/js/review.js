@@ -24,7 +24,7 @@
   const me = ($("username") || {}).textContent || "";
   const state = {
     filters: {}, total: 0, rows: [], cursor: null, more: null, saving: new Set(), index: -1, shown: null, seq: 0,
-    cache: new Map(), undo: [], recent: -1, view: { z: 1, cx: 0, cy: 0 }, size: [1024, 1024], overlays: true,
+    cache: new Map(), undo: [], redo: [], recent: -1, view: { z: 1, cx: 0, cy: 0 }, size: [1024, 1024], overlays: true,
   };
   /* Drawers of the overlay layer, each (layer, overlay, detection, side); another may be added. */
   const overlayDrawers = [drawTemplates];
@@ -531,7 +531,8 @@
   // Before the queue's first pose K goes back through your own verdicts, newest first (those
   // of earlier page loads too, kept by the server); J comes forward again, then to the queue.
   function stepThroughVerdicts(delta) {
-    const mine = [...state.undo].reverse();
+    const seen = new Set(); // a pose whose verdict changed several times is listed once
+    const mine = [...state.undo].reverse().filter((x) => !seen.has(x.id) && seen.add(x.id));
     const to = state.recent - delta;
     if (delta > 0 && state.recent < 0) return false;
     if (to < 0) { state.recent = -1; goTo(0); return true; }
@@ -563,10 +564,10 @@
     saved.detectionId = d.id;
     state.saving.add(saved);
     saved.finally(() => state.saving.delete(saved)).catch(() => {});
-    const entry = { id: d.id, index, value, label: `sol ${d.sol} ${d.pose_key}`, saved };
-    // an older verdict of this detection can no longer be undone: this one replaces it
-    state.undo = state.undo.filter((x) => x.id !== d.id);
+    const entry = { id: d.id, index, value, comment, label: `sol ${d.sol} ${d.pose_key}`, saved };
+    // every change is on the stack: undo after undo takes back each change of a pose in turn
     state.undo.push(entry);
+    state.redo = []; // a new verdict ends what can be redone
     state.recent = -1;
     forget(d.id);
     if (index >= 0 && state.rows[index]) state.rows[index] = { ...state.rows[index], my_verdict: value, judgedHere: true };
@@ -593,24 +594,52 @@
       KV.showError(error);
       return;
     }
+    state.redo.push(last);
     forget(last.id);
-    toast(`undone: ${last.value.replace("_", " ")} on ${last.label}`);
-    state.recent = -1;
-    let index = last.index;
-    if (index === null) { // a verdict of an earlier page load: where is it in this queue?
-      index = (await api("/detections/position" + query({ ...state.filters, detection_id: last.id }))).index;
-      if (index >= 0) await ensureRow(index);
+    toast(`undone: ${last.value.replace("_", " ")} on ${last.label}`, { label: "Redo", run: redo });
+    await reopen(last);
+  }
+
+  // Redo gives an undone verdict (and its comment) again, newest undone first; a new verdict
+  // empties the redo stack.
+  async function redo() {
+    const next = state.redo.pop();
+    if (!next) { toast("nothing to redo"); return; }
+    const saved = api(`/detections/${next.id}/reviews`, { method: "POST", body: { verdict: next.value, comment: next.comment || "" } });
+    const entry = { ...next, saved };
+    try {
+      await saved;
+    } catch (error) {
+      KV.showError(error);
+      return;
     }
-    await open(last.id, index);
+    state.undo.push(entry);
+    forget(next.id);
+    toast(`redone: ${next.value.replace("_", " ")} on ${next.label}`, { label: "Undo", run: undo });
+    await reopen(next);
+  }
+
+  // Open the pose of an undone or redone verdict, where it is in this queue.
+  async function reopen(entry) {
+    state.recent = -1;
+    let index = entry.index;
+    if (index === null) { // a verdict of an earlier page load: where is it in this queue?
+      index = (await api("/detections/position" + query({ ...state.filters, detection_id: entry.id }))).index;
+      if (index >= 0) await ensureRow(index);
+      entry.index = index;
+    }
+    await open(entry.id, index);
   }
 
   // The server keeps every verdict: the undo stack starts with your verdicts of earlier page
   // loads that can still be undone (oldest at the bottom), so Ctrl+Z survives a reload.
+  // Every change of a pose's verdict is listed (newest first), so undo walks its whole history.
   async function loadUndoable() {
     const earlier = await api("/reviews/mine/undoable?limit=50");
-    const here = new Set(state.undo.map((x) => x.id));
-    const old = earlier.filter((v) => !here.has(v.detection_id)).reverse().map((v) => ({
-      id: v.detection_id, index: null, value: v.verdict, label: `sol ${v.sol} ${v.pose_key}`,
+    const versions = await Promise.all(state.undo.map((x) => x.saved.then((r) => `${x.id}:${r.version}`, () => "")));
+    const here = new Set(versions);
+    const old = earlier.filter((v) => !here.has(`${v.detection_id}:${v.version}`)).reverse().map((v) => ({
+      id: v.detection_id, index: null, value: v.verdict, comment: v.comment, label: `sol ${v.sol} ${v.pose_key}`,
       saved: Promise.resolve({ version: v.version }),
     }));
     state.undo = [...old, ...state.undo];
@@ -640,7 +669,9 @@
       if (event.key === "Enter" && event.target.id === "comment") event.target.blur();
       return;
     }
-    if ((event.ctrlKey || event.metaKey) && event.key.toLowerCase() === "z") { event.preventDefault(); undo(); return; }
+    const ctrl = event.ctrlKey || event.metaKey;
+    if (ctrl && (event.key.toLowerCase() === "y" || (event.shiftKey && event.key.toLowerCase() === "z"))) { event.preventDefault(); redo(); return; }
+    if (ctrl && event.key.toLowerCase() === "z") { event.preventDefault(); undo(); return; }
     if (event.ctrlKey || event.metaKey || event.altKey) return;
     const keys = {
       f: () => verdict("found"), n: () => verdict("not_found"), u: () => verdict("unsure"),
