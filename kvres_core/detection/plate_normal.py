@@ -192,7 +192,7 @@ def _residuals(
     points = plate_points(rings, centre, rotation, basis)
     parts = []
     for camera, edge in zip(cameras, edges, strict=True):
-        uv = project(camera, points)[edge.valid]
+        uv = project(camera, points[edge.valid])  # only the points whose edge was found
         parts.append(np.sum(edge.normal[edge.valid] * (uv - edge.edge_uv[edge.valid]), axis=1))
     return np.concatenate(parts)
 
