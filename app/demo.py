@@ -42,6 +42,7 @@ from app.services.users import create_user, get_user_by_name
 __all__ = [
     "DEMO_ACCOUNTS",
     "DEMO_EFFECTS",
+    "DEMO_NUISANCES",
     "DEMO_POSES",
     "DEMO_REFITS",
     "DEMO_RIGS",
@@ -55,8 +56,12 @@ __all__ = [
 log = logging.getLogger("kvres")
 
 DEMO_RIGS: tuple[str, ...] = ("mera", "merb")
-DEMO_POSES = 150
+DEMO_POSES = 250
 """Poses per rover: about a fifth on the training sol, the rest spread over sols 0-900."""
+DEMO_NUISANCES: dict[str, float] = {"specular": 0.3, "shadow": 0.25, "occlusion": 0.15}
+"""Per-pose rates of the nuisances that fool the detector (a glint, a shadow edge or the arm
+near the predicted plate), above the other nuisances' 1.5 times their default rates: enough
+false accepted detections per model set for the review queue to have some worth triaging."""
 DEMO_REFITS: tuple[tuple[str, dict[str, Any]], ...] = (
     ("hips", {"data_sets": ["training"]}),
     ("hips2", {"sol_max": 599}),
@@ -125,12 +130,15 @@ def seed_demo(
     seed: int = 2004,
     rigs: Sequence[str] = DEMO_RIGS,
     nuisance_scale: float = 1.5,
+    nuisance_rates: dict[str, float] | None = None,
 ) -> DemoSeed | None:
     """Queue the simulation of an empty data folder's missions, or find the one queued before.
 
     Returns the demo's simulate job (new, or of an earlier start: :func:`follow_up` then
     finishes whatever that start left undone); None when the folder holds datasets that no
-    demo simulated. The demo accounts are added in either case (when missing).
+    demo simulated. The demo accounts are added in either case (when missing). The nuisances
+    are at ``nuisance_scale`` times their default rates but for ``nuisance_rates``
+    (default :data:`DEMO_NUISANCES`).
     """
     url = settings.resolved_database_url
     upgrade_database(url)
@@ -162,7 +170,14 @@ def seed_demo(
             job = create_job(
                 session=session,
                 kind="simulate",
-                params={"missions": missions, "nuisance_scale": nuisance_scale, "demo": True},
+                params={
+                    "missions": missions,
+                    "nuisance_scale": nuisance_scale,
+                    "nuisance_rates": dict(
+                        DEMO_NUISANCES if nuisance_rates is None else nuisance_rates
+                    ),
+                    "demo": True,
+                },
                 user=admin,
                 kinds=list(JOB_KINDS),
             )

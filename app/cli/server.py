@@ -36,11 +36,12 @@ def cmd_demo(args: argparse.Namespace) -> int:
     import uvicorn
 
     from app.core.config import get_settings
-    from app.demo import DEMO_ACCOUNTS, seed_demo, start_follow_up
+    from app.demo import DEMO_ACCOUNTS, DEMO_POSES, seed_demo, start_follow_up
 
     settings = get_settings()
     log.info("data folder %s", settings.data_dir.resolve())
-    seeded = seed_demo(settings, n_poses=args.poses, seed=args.seed)
+    poses = DEMO_POSES if args.poses is None else args.poses
+    seeded = seed_demo(settings, n_poses=poses, seed=args.seed)
     if seeded is None:
         log.info("the data folder already has datasets: serving them as they are")
     else:

@@ -97,8 +97,24 @@ class SimulateMission(BaseModel):
 
 
 class SimulateParams(JobParams):
+    @field_validator("nuisance_rates")
+    @classmethod
+    def _known_nuisances(cls, rates: dict[str, float]) -> dict[str, float]:
+        from kvres_core.sim import NUISANCES
+
+        for name, rate in rates.items():
+            if name not in NUISANCES:
+                raise ValueError(f"no nuisance {name!r}; expected one of {', '.join(NUISANCES)}")
+            if not 0.0 <= rate <= 1.0:
+                raise ValueError(f"the rate of {name} is {rate!r}, expected 0..1")
+        return rates
+
     missions: list[SimulateMission] = Field(min_length=1)
     nuisance_scale: float = Field(1.0, ge=0.0, description="scale of the nuisance rates")
+    nuisance_rates: dict[str, float] = Field(
+        default_factory=dict,
+        description="per-pose rates (0..1) that replace the scaled ones, by nuisance name",
+    )
     demo: bool = Field(False, description="queued by `kvres demo` (a restart of it finds it)")
 
 

@@ -2,14 +2,16 @@
 dataset folders, one item per mission, and queue an ingest job for each folder it finished.
 
 Params: ``{"missions": [{"rig", "folder", "n_poses", "seed", "effects"}, ...],
-"nuisance_scale": 1.0}`` (``effects``: optional, written as for ``kvres simulate --effect``);
-result: ``{"ingest_jobs": {folder: job id}}``. A restarted job renders only the missions whose
-ingest job it has not queued yet.
+"nuisance_scale": 1.0, "nuisance_rates": {"specular": 0.3}}`` (``nuisance_rates``: optional
+rates that replace the scaled ones; ``effects``: optional, written as for
+``kvres simulate --effect``); result: ``{"ingest_jobs": {folder: job id}}``. A restarted job
+renders only the missions whose ingest job it has not queued yet.
 """
 
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +35,7 @@ def plan_simulate(session: Session, job: Job, context: JobContext) -> Plan:
     missions = [m.model_dump() for m in params.missions]
     queued = _queued(job)
     items = [
-        {**m, "nuisance_scale": params.nuisance_scale}
+        {**m, "nuisance_scale": params.nuisance_scale, "nuisance_rates": params.nuisance_rates}
         for m in missions
         if m["folder"] not in queued
     ]
@@ -59,7 +61,10 @@ def render_mission(item: dict[str, Any]) -> dict[str, Any]:
         n_poses=int(item["n_poses"]),
         rig=item["rig"],
         effects=tuple(item.get("effects", ())),
-        nuisances=NuisanceRates().scaled(float(item["nuisance_scale"])),
+        nuisances=replace(
+            NuisanceRates().scaled(float(item["nuisance_scale"])),
+            **{k: float(v) for k, v in item.get("nuisance_rates", {}).items()},
+        ),
     )
     return {"folder": str(result.path), "seconds": time.perf_counter() - started}
 

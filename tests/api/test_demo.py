@@ -114,3 +114,38 @@ def test_seed_demo_leaves_a_folder_of_other_datasets_alone(settings: Settings) -
         add_detection_rows(client, poses=2, residual_mm=(3.0,))
     assert seed_demo(settings, n_poses=40, seed=7, rigs=("mera",)) is None
     assert "simulate" not in _counts(settings)[0]
+
+
+def test_the_demo_mission_renders_with_the_demo_nuisance_rates(
+    settings: Settings, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import kvres_core.sim as sim
+    from app.services.simulate import plan_simulate, render_mission
+    from kvres_core.sim import NuisanceRates
+
+    seeded = seed_demo(settings, n_poses=40, seed=7, rigs=("mera",))
+    assert seeded is not None
+    engine = make_engine(settings.resolved_database_url)
+    try:
+        with make_session_factory(engine)() as session:
+            job = session.get_one(Job, seeded.simulate_job_id)
+            (item,) = plan_simulate(session, job, None).items  # type: ignore[arg-type]
+    finally:
+        engine.dispose()
+    given: dict[str, object] = {}
+
+    class _Result:
+        path = item["folder"]
+
+    def fake_simulate(scenario: str, **kwargs: object) -> _Result:
+        given.update(kwargs)
+        return _Result()
+
+    monkeypatch.setattr(sim, "simulate", fake_simulate)
+    render_mission(item)
+    rates = given["nuisances"]
+    assert isinstance(rates, NuisanceRates)
+    for name, rate in demo.DEMO_NUISANCES.items():  # the demo's rates replace the scaled ones
+        assert getattr(rates, name) == rate
+    assert rates.dust == pytest.approx(1.5 * NuisanceRates().dust)  # the others: 1.5 times
+    assert rates.specular > 1.5 * NuisanceRates().specular

@@ -92,6 +92,24 @@ def test_every_job_kind_has_parameter_and_result_models() -> None:
             },
             "simulate job parameter missions.0.effects: Value error, effect 'warp:x=1':",
         ),
+        (
+            "simulate",
+            {
+                "missions": [{"rig": "mera", "folder": "f", "n_poses": 4, "seed": 1}],
+                "nuisance_rates": {"glare": 0.3},
+            },
+            "simulate job parameter nuisance_rates: Value error, no nuisance 'glare'; expected "
+            "one of specular, saturation,",
+        ),
+        (
+            "simulate",
+            {
+                "missions": [{"rig": "mera", "folder": "f", "n_poses": 4, "seed": 1}],
+                "nuisance_rates": {"specular": 1.5},
+            },
+            "simulate job parameter nuisance_rates: Value error, the rate of specular is 1.5, "
+            "expected 0..1",
+        ),
     ],
 )
 def test_create_job_with_bad_params_names_the_field(
