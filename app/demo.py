@@ -56,9 +56,9 @@ __all__ = [
 log = logging.getLogger("kvres")
 
 DEMO_RIGS: tuple[str, ...] = ("mera", "merb")
-DEMO_POSES = 250
+DEMO_POSES = 210
 """Poses per rover: about a fifth on the training sol, the rest spread over sols 0-900."""
-DEMO_NUISANCES: dict[str, float] = {"specular": 0.3, "shadow": 0.25, "occlusion": 0.15}
+DEMO_NUISANCES: dict[str, float] = {"specular": 0.4, "shadow": 0.3, "occlusion": 0.4}
 """Per-pose rates of the nuisances that fool the detector (a glint, a shadow edge or the arm
 near the predicted plate), above the other nuisances' 1.5 times their default rates: enough
 false accepted detections per model set for the review queue to have some worth triaging."""

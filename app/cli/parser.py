@@ -84,7 +84,7 @@ def _add_server(sub: Subparsers) -> None:
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (127.0.0.1)")
     p.add_argument("--port", type=int, default=8000, help="port to listen on (8000)")
     p.add_argument(
-        "--poses", type=int, default=None, help="simulated poses per rover (the demo's 250)"
+        "--poses", type=int, default=None, help="simulated poses per rover (the demo's 210)"
     )
     p.add_argument("--seed", type=int, default=2004, help="simulation seed (2004)")
     p.set_defaults(handler="server:cmd_demo")
