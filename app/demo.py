@@ -7,7 +7,8 @@ at half resolution before sol 160, with the right hazcam shifted after landing (
 that fool the detector now and then (false positives worth triaging). Two refits follow:
 ``hips`` from the training sol's accepted detections only, ``hips2`` from every sol below 600.
 The trend and compare pages then show ATLO worst, HIPS better and HIPS2 best on the sols
-neither was fitted on; the diagnosis of ``atlo`` names the camera shift and the joint's slip.
+neither was fitted on; the diagnosis of ``atlo`` names the camera shift and (on mera) the
+joint's slip.
 
 When the data folder holds no dataset, :func:`seed_demo` adds the demo accounts and queues a
 ``simulate`` job (both missions rendered in the job runner's pool, progress on the dashboard);
@@ -73,7 +74,8 @@ DEMO_EFFECTS: dict[str, tuple[str, ...]] = {
 }
 """Hidden effects besides the landing shift, per rover: a shoulder encoder that slips late in
 the mission, after both refits' data (so no camera refit absorbs it). Its poses exceed the
-10 mm spec with every model set, and the diagnosis of ``atlo`` names it with its onset."""
+10 mm spec with every model set, and the diagnosis of ``atlo`` names mera's with its onset
+(merb's false detections mislead it: docs/demo.md)."""
 DEMO_ACCOUNTS: tuple[tuple[str, str, str], ...] = (
     ("demo", "kvres-demo", "reviewer"),
     ("admin", "kvres-admin", "admin"),
