@@ -147,3 +147,31 @@ def test_diagnosis_page_renders_for_a_logged_in_user(admin: TestClient) -> None:
     page = admin.get("/diagnosis")
     assert page.status_code == 200
     assert 'src="/static/js/diagnosis.js"' in page.text and 'href="/diagnosis"' in page.text
+
+
+def test_a_detection_rejected_in_review_leaves_the_diagnose_jobs_input(
+    admin: TestClient, tmp_path: Path
+) -> None:
+    """The demo's walk-through: a reviewer's ``not_found`` on an automatically accepted detection
+    takes it out of the next diagnosis (its measurements are no longer diagnosed)."""
+    client = admin
+    dataset_id, model_set_id = _detected(client, _measured_dataset(tmp_path / "ds", [], 7))
+    first = _diagnosed(client, dataset_id, model_set_id)
+    document = client.get(f"/api/v1/diagnoses/{first['id']}").json()
+    assert document["rows"] == 120 and len(set(document["detection_id"])) == 120
+    rejected = document["detection_id"][17]
+    pose = document["pose_db_id"][17]
+    make_user(client, "rex", role="reviewer")
+    login(client, "rex")
+    response = client.post(
+        f"/api/v1/detections/{rejected}/reviews", json={"verdict": "not_found", "comment": ""}
+    )
+    assert response.status_code in (200, 201), response.text
+    login(client, "ada")
+    second = _diagnosed(client, dataset_id, model_set_id)
+    assert second["result"]["detections"] == 119
+    again = client.get(f"/api/v1/diagnoses/{second['id']}").json()
+    assert again["rows"] == 119
+    assert set(again["detection_id"]) == set(document["detection_id"]) - {rejected}
+    assert pose not in again["pose_db_id"]  # one fiducial per pose: the pose's data is gone
+    assert len(again["structure"]["nominal"]["residuals"]["residual_mm"]) == 119
