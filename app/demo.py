@@ -75,7 +75,7 @@ DEMO_EFFECTS: dict[str, tuple[str, ...]] = {
 """Hidden effects besides the landing shift, per rover: a shoulder encoder that slips late in
 the mission, after both refits' data (so no camera refit absorbs it). Its poses exceed the
 10 mm spec with every model set, and the diagnosis of ``atlo`` names mera's with its onset
-(merb's false detections mislead it: docs/demo.md)."""
+(merb's only once its review queue is worked: docs/demo.md)."""
 DEMO_ACCOUNTS: tuple[tuple[str, str, str], ...] = (
     ("demo", "kvres-demo", "reviewer"),
     ("admin", "kvres-admin", "admin"),
