@@ -19,11 +19,11 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-from sqlalchemy import select
+from sqlalchemy import and_, case, exists, func, or_, select
 from sqlalchemy.orm import Session
 
 from app.core.jsonready import json_ready
-from app.models import Adjudication, Dataset, Detection, Pose, User
+from app.models import Adjudication, Dataset, Detection, Pose, Review, User
 from app.services.audit import sees_all
 from app.services.judgement import pair_states, pair_verdicts
 from app.services.versions import FigureCache, current
@@ -44,14 +44,21 @@ SCORING = FigureCache(maxsize=8)
 
 def score_records(
     *, session: Session, dataset: Dataset, model_set_id: int
-) -> tuple[list[ScoreRecord], dict[int, tuple[str, int]]]:
-    """One record per detection of the dataset with the model set, and each detection's
-    ``(pose key, sol)``."""
+) -> tuple[list[ScoreRecord], dict[int, tuple[str, int]], dict[str, tuple[int, int]]]:
+    """The records of the dataset's detections with the model set that someone reviewed or a
+    lead adjudicated, each detection's ``(pose key, sol)``, and per data set the others'
+    ``(detections, accepted)`` (they count in the tables only as unreviewed: one aggregate
+    query instead of a record each)."""
+    of_pair = and_(Pose.dataset_id == dataset.id, Detection.model_set_id == model_set_id)
+    judged = or_(
+        exists().where(Review.detection_id == Detection.id),
+        exists().where(Adjudication.detection_id == Detection.id, Adjudication.active),
+    )
     rows = list(
         session.execute(
             select(Detection.id, Detection.auto_verdict, Pose.data_set, Pose.pose_key, Pose.sol)
             .join(Pose, Pose.id == Detection.pose_id)
-            .where(Pose.dataset_id == dataset.id, Detection.model_set_id == model_set_id)
+            .where(of_pair, judged)
             .order_by(Pose.sol, Detection.id)
         )
     )
@@ -60,7 +67,19 @@ def score_records(
         ScoreRecord(data_set or dataset.name, detection_id, auto, verdicts.get(detection_id, {}))
         for detection_id, auto, data_set, _, _ in rows
     ]
-    return records, {detection_id: (key, sol) for detection_id, _, _, key, sol in rows}
+    accepted = func.sum(case((Detection.auto_verdict == "accepted", 1), else_=0))
+    others: dict[str, tuple[int, int]] = {}
+    for data_set, n, n_accepted in session.execute(
+        select(Pose.data_set, func.count(), accepted)
+        .join(Pose, Pose.id == Detection.pose_id)
+        .where(of_pair, ~judged)
+        .group_by(Pose.data_set)
+    ):
+        name = data_set or dataset.name
+        before = others.get(name, (0, 0))  # an untagged data set and one named as the dataset
+        others[name] = (before[0] + int(n), before[1] + int(n_accepted or 0))
+    poses = {detection_id: (key, sol) for detection_id, _, _, key, sol in rows}
+    return records, poses, others
 
 
 def _table(table: ScoreTable) -> dict[str, Any]:
@@ -77,7 +96,9 @@ def _kappa(result: KappaResult) -> dict[str, Any]:
 
 def _figures(session: Session, dataset: Dataset, model_set_id: int) -> dict[str, Any]:
     """What the report shows whoever asks: the tables, the agreement, the disagreements."""
-    records, poses = score_records(session=session, dataset=dataset, model_set_id=model_set_id)
+    records, poses, others = score_records(
+        session=session, dataset=dataset, model_set_id=model_set_id
+    )
     reviewers = sorted({name for r in records for name in r.verdicts})
     truth = _adjudicated(session, dataset.id, model_set_id)
     agreement = None
@@ -93,9 +114,11 @@ def _figures(session: Session, dataset: Dataset, model_set_id: int) -> dict[str,
     listed = disagreements(records)
     return {
         "adjudicated": len(truth),
-        "consensus": _table(score_tables(records, truth=truth)),
+        "consensus": _table(score_tables(records, truth=truth, unreviewed=others)),
         "reviewers": reviewers,
-        "per_reviewer": [_table(score_tables(records, reviewer=name)) for name in reviewers],
+        "per_reviewer": [
+            _table(score_tables(records, reviewer=name, unreviewed=others)) for name in reviewers
+        ],
         "agreement": agreement,
         "disagreements": listed,
         "poses": {int(d.pose_id): poses[int(d.pose_id)] for d in listed},  # type: ignore[call-overload]

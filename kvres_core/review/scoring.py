@@ -204,6 +204,7 @@ def score_tables(
     *,
     reviewer: str | None = None,
     truth: Mapping[Hashable, str] | None = None,
+    unreviewed: Mapping[str, tuple[int, int]] | None = None,
 ) -> ScoreTable:
     """KVRes Tables 1 and 2 per data set, by consensus or by one reviewer.
 
@@ -216,6 +217,10 @@ def score_tables(
     truth : mapping of pose_id to ``"found"`` or ``"not_found"``, optional
         A settled manual verdict (a lead's adjudication) that replaces the consensus of those
         detections; not used with ``reviewer``.
+    unreviewed : mapping of data set to ``(detections, accepted)``, optional
+        Detections nobody reviewed nor adjudicated, counted per data set instead of listed in
+        ``records`` (they only add to poses, found automatic and unreviewed): the same tables as
+        with one record each, for a fraction of the work on a large mission.
 
     Returns
     -------
@@ -234,6 +239,13 @@ def score_tables(
       Accepted detections that are undecided or unreviewed count in the denominator.
     """
     counts: dict[str, Counter[str]] = {}
+    for data_set, (n, n_accepted) in (unreviewed or {}).items():
+        if not 0 <= n_accepted <= n:
+            raise ValueError(
+                f"unreviewed[{data_set!r}] must be (detections, accepted) with 0 <= accepted <= "
+                f"detections, got {(n, n_accepted)!r}"
+            )
+        counts[data_set] = Counter(poses=n, found_automatic=n_accepted, unreviewed=n)
     for r in _as_records(records):
         c = counts.setdefault(r.data_set, Counter())
         given = list(r.verdicts.values()) if reviewer is None else []

@@ -8,6 +8,8 @@ must agree with it before and after verdicts, an undo, a new detection and a cha
 
 from __future__ import annotations
 
+import dataclasses
+import json
 from typing import Any
 
 import pytest
@@ -16,6 +18,7 @@ from sqlalchemy import func, insert, select, text, update
 from sqlalchemy.orm import Session
 
 from app.core.db import upsert
+from app.core.jsonready import json_ready
 from app.models import Dataset, Detection, Pose, Residual, Review, User
 from app.services.consensus import policy_of
 from app.services.detections import BOUNDARY_FRACTION, acceptance_margin, shipped_rule
@@ -24,6 +27,7 @@ from app.services.summary import FIGURES
 from app.services.suspicion import refresh_suspicion
 from app.services.versions import current
 from kvres_core.geometry.residuals import summarize
+from kvres_core.review.scoring import score_tables
 from tests.bulk_rows import BulkRows, bulk_dataset
 from tests.factories import login, sessions
 
@@ -324,3 +328,64 @@ def test_trend_and_scoring_follow_verdicts_and_residuals(
     assert moved != trend
     assert moved == fresh("/api/v1/trend", **params, max_points=100)
     assert max(b["max_mm"] for b in moved["panels"][0]["bins"]) == 99.0
+
+
+def test_scoring_tables_count_unreviewed_detections_in_aggregate_as_one_record_each(
+    client: TestClient, seeded: tuple[BulkRows, str]
+) -> None:
+    """The report reads only the reviewed detections as records and counts the others per data
+    set: its tables must equal those of one record per detection of the pair."""
+    rows, _ = seeded
+    for detection_id in _queue_ids(client, 3):
+        response = client.post(
+            f"/api/v1/detections/{detection_id}/reviews", json={"verdict": "not_found"}
+        )
+        assert response.status_code == 201, response.text
+    SCORING.clear()
+    response = client.get(
+        f"/api/v1/datasets/{rows.dataset_id}/scoring", params={"model_set_id": rows.model_set_id}
+    )
+    assert response.status_code == 200, response.text
+    report = response.json()
+    with sessions(client)() as session:
+        dataset = session.get(Dataset, rows.dataset_id)
+        assert dataset is not None
+        verdicts: dict[int, dict[str, str]] = {}
+        for detection_id, username, verdict in session.execute(
+            select(Review.detection_id, User.username, Review.verdict).join(
+                User, User.id == Review.user_id
+            )
+        ):
+            verdicts.setdefault(detection_id, {})[username] = verdict
+        every = [
+            (data_set or dataset.name, detection_id, auto, verdicts.get(detection_id, {}))
+            for detection_id, auto, data_set in session.execute(
+                select(Detection.id, Detection.auto_verdict, Pose.data_set)
+                .join(Pose, Pose.id == Detection.pose_id)
+                .where(
+                    Pose.dataset_id == rows.dataset_id, Detection.model_set_id == rows.model_set_id
+                )
+            )
+        ]
+    unreviewed = sum(1 for r in every if not r[3])
+    assert 0 < unreviewed < len(every)  # both kinds are there to count
+
+    def table(t: Any) -> dict[str, Any]:
+        return json.loads(
+            json.dumps(
+                json_ready(
+                    {
+                        "rows": [dataclasses.asdict(r) for r in t.rows],
+                        "total": dataclasses.asdict(t.total),
+                    }
+                )
+            )
+        )
+
+    expected = table(score_tables(every))
+    assert {k: report["consensus"][k] for k in ("rows", "total")} == expected
+    assert report["consensus"]["total"]["unreviewed"] == unreviewed
+    assert len(report["per_reviewer"]) == len(report["reviewers"]) >= 2
+    for got in report["per_reviewer"]:
+        want = table(score_tables(every, reviewer=got["reviewer"]))
+        assert {k: got[k] for k in ("rows", "total")} == want
