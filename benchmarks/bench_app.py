@@ -6,7 +6,8 @@
 For each database a fresh one is built in a temporary folder by bulk SQL through the models'
 tables (one rig, model set and dataset; ``--poses`` poses with one detection and residual each;
 a verdict by another reviewer on every fourth detection; every foreign key and constraint
-valid), then the server is started (one uvicorn process, no job runner) and each endpoint is
+valid; then ``ANALYZE``, and ``VACUUM`` on PostgreSQL, as after any bulk load), then the
+server is started (one uvicorn process, no job runner) and each endpoint is
 requested ``--requests`` times one at a time (c1), then ``--requests`` times from 8 clients at
 once (c8), logged in as a reviewer:
 
@@ -173,6 +174,12 @@ def build_database(url: str, poses: int) -> dict[str, Any]:
             "detection_ids": detection_ids,
             "reviewer": reviewer.username,
         }
+    # What autovacuum (PostgreSQL) or an analyst's `ANALYZE` does soon after a bulk load: the
+    # planner's statistics and, on PostgreSQL, the visibility map its index-only scans read.
+    with engine.connect() as c:
+        c.execution_options(isolation_level="AUTOCOMMIT").exec_driver_sql(
+            "VACUUM ANALYZE" if engine.dialect.name == "postgresql" else "ANALYZE"
+        )
     engine.dispose()
     return ids
 
