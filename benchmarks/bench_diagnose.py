@@ -127,6 +127,7 @@ def main() -> None:
     scenarios += [("null", "mission")]
     prefixes = [p for p in args.only.split(",") if p]
     tally: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
+    p_values: dict[str, list[float]] = defaultdict(list)
     start = time.perf_counter()
     for s_index, (kind, timing) in enumerate(scenarios):
         name = f"{kind}/{timing}" if kind not in ("pair", "null") else kind
@@ -157,10 +158,13 @@ def main() -> None:
             result = diagnose(
                 scene.measurements, arm=w.arm, fiducials=dict(w.targets),
                 model_set=ModelSet("atlo", w.left, w.right), seed=seed,
+                noise_ratio=1.0,  # the scenes' noise is independent between the two images
             )  # fmt: skip
             row = tally[name]
             row["trials"] += 1
             flagged = result.unexplained is not None and result.unexplained.significant
+            if result.unexplained is not None:
+                p_values[name].append(result.unexplained.p_value)
             if kind == "null":
                 row["named"] += int(not result.findings)
                 row["unexpl"] += int(not flagged)
@@ -202,7 +206,7 @@ def main() -> None:
     elapsed = time.perf_counter() - start
     print(f"diagnosis hit rate, {args.seeds} seeds x {args.poses} poses, {args.noise_px} px noise")
     print(f"{'scenario':36s} {'trials':>6s} {'named':>6s} {'estim.':>6s} {'onset':>6s} "
-          f"{'gain':>6s} {'unexpl':>6s} {'hit':>6s}")  # fmt: skip
+          f"{'gain':>6s} {'unexpl':>6s} {'hit':>6s} {'med. p':>8s} {'max p':>8s}")  # fmt: skip
     nan = float("nan")
     for name, row in tally.items():
         t = row["trials"]
@@ -212,15 +216,26 @@ def main() -> None:
             cells = [row["named"] / t, nan, nan, nan, row["unexpl"] / t, row["hit"] / t]
         elif name in OUTSIDE_KINDS:
             cells = [nan, nan, nan, row["gain"] / t, row["unexpl"] / t, row["hit"] / t]
-        print(f"{name:36s} {t:6d} " + " ".join(f"{c:6.2f}" for c in cells))
+        ps = [p for p in p_values[name] if np.isfinite(p)]
+        quantiles = f" {np.median(ps):8.2g} {max(ps):8.2g}" if ps else ""
+        print(f"{name:36s} {t:6d} " + " ".join(f"{c:6.2f}" for c in cells) + quantiles)
     nulls = [row for name, row in tally.items() if name.startswith("null")]
     n_null = sum(r["trials"] for r in nulls)
     print(
         f"null: 'named' = share with no finding, 'unexpl' = share not flagged unexplained, "
         f"'hit' = both ({sum(r['hit'] for r in nulls)} of {n_null} null trials); driven: "
         "'named' = cause and factor, 'estim.' = per-unit rate; outside: 'gain' = no finding "
-        f"of gain <= 0, 'unexpl' = flagged unexplained; {elapsed:.0f} s in all"
+        f"of gain <= 0, 'unexpl' = flagged unexplained; med. p and max p = median and largest "
+        f"p-value of the unexplained test; {elapsed:.0f} s in all"
     )
+    null_p = [p for name, ps in p_values.items() if name.startswith("null") for p in ps]
+    if null_p:
+        below = [sum(p < level for p in null_p) for level in (0.01, 0.05, 0.1)]
+        print(
+            f"null p-values of the unexplained test (~uniform when calibrated; Bonferroni over two "
+            f"tests makes them conservative): below 0.01 / 0.05 / 0.1 in {below[0]} / {below[1]} / "
+            f"{below[2]} of {len(null_p)}"
+        )
 
 
 if __name__ == "__main__":

@@ -33,6 +33,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import pickle
 import shutil
 import sys
 import tempfile
@@ -180,7 +181,13 @@ def score(finding: Finding, effect: Effect, sols: tuple[float, float]) -> dict[s
 
 
 def trial(
-    scenario: str, kind: str, timing: str, seed: int, n_poses: int, s_index: int
+    scenario: str,
+    kind: str,
+    timing: str,
+    seed: int,
+    n_poses: int,
+    s_index: int,
+    save: str = "",
 ) -> dict[str, Any]:
     """Render, detect, accept and diagnose one mission; the scores of its top finding."""
     rng = np.random.default_rng([s_index, seed])
@@ -211,6 +218,20 @@ def trial(
         dataset = read_dataset(root / "mission")
         results = process_dataset(dataset, model_set_name="atlo", max_workers=1)
         outcome = diagnose_results(dataset, results, model_set="atlo", seed=seed)
+        if save:  # the accepted detections, to replay the diagnosis without rendering
+            kept = {
+                "scenario": scenario,
+                "seed": seed,
+                "effects": effects,
+                "measurements": outcome.measurements,
+                "arm": dataset.arm,
+                "fiducials": dataset.fiducials,
+                "model_set": dataset.model_sets["atlo"],
+                "spec_mm": dataset.meta.spec_mm,
+            }
+            out = Path(save) / f"{scenario.replace('/', '_')}-{seed}.pkl"
+            out.parent.mkdir(parents=True, exist_ok=True)
+            out.write_bytes(pickle.dumps(kept))
     finally:
         shutil.rmtree(root, ignore_errors=True)
     d = outcome.diagnosis
@@ -305,13 +326,16 @@ def main() -> None:
         "--scenarios", default="", help="comma-separated scenario names (default: all)"
     )
     parser.add_argument("--verbose", action="store_true", help="print every trial")
+    parser.add_argument(
+        "--save", default="", help="directory to keep each trial's accepted detections in"
+    )
     args = parser.parse_args()
     chosen = [s for s in args.scenarios.split(",") if s]
     unknown = sorted(set(chosen) - {name for name, _, _ in SCENARIOS})
     if unknown:
         parser.error(f"unknown scenario {unknown[0]!r}")
     jobs = [
-        (name, kind, timing, seed, args.poses, s_index)
+        (name, kind, timing, seed, args.poses, s_index, args.save)
         for s_index, (name, kind, timing) in enumerate(SCENARIOS)
         if not chosen or name in chosen
         for seed in range(args.first_seed, args.first_seed + args.seeds)

@@ -69,12 +69,16 @@ def make_scene(
     half_before_sol: int | None = None,
     attitude_rad: float = 0.08,
     climate: str = "random",
+    shared_noise_px: float = 0.0,
 ) -> Scene:
     """Measurements of ``n_poses`` placements at random sols 0..sol_max under ``effects``.
 
     ``climate`` says how local time and temperature go: ``"random"`` (independent draws),
     ``"mission"`` (the simulated mission's law: a seasonal swing and the time of day) or
     ``"diurnal"`` (temperature follows the time of day alone: the two cannot be told apart).
+    ``shared_noise_px`` adds an error shared by the two images of a pair (the same shift in
+    both, per coordinate), as a detector's view-dependent errors are: it cancels in the
+    epipolar departure.
     """
     rig = _rig()
     rng = np.random.default_rng(seed)
@@ -84,6 +88,8 @@ def make_scene(
     half = np.zeros(n_poses, dtype=bool) if half_before_sol is None else sols < half_before_sol
     parsed = tuple(parse_effect(e) if isinstance(e, str) else e for e in effects)
     noise = rng.normal(0.0, noise_px, (n_poses, 4))
+    if shared_noise_px > 0.0:
+        noise += np.tile(rng.normal(0.0, shared_noise_px, (n_poses, 2)), 2)
     lmst = rng.uniform(10.0, 15.0, n_poses)
     temperature = rng.normal(-40.0, 10.0, n_poses)
     if climate != "random":

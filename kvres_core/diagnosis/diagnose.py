@@ -84,7 +84,7 @@ from kvres_core.diagnosis.findings import (
     held_out_summary,
     split_train_test,
 )
-from kvres_core.diagnosis.lack_of_fit import lack_of_fit
+from kvres_core.diagnosis.lack_of_fit import NOISE_RATIO, lack_of_fit
 from kvres_core.diagnosis.selection import Problem, n_params, rescan, revisit_forms, select
 from kvres_core.io.dataset import ModelSet
 
@@ -429,6 +429,7 @@ def diagnose(
     spec_mm: float = 10.0,
     refine_iterations: int = 3,
     systematic_px: float = 0.01,
+    noise_ratio: float = NOISE_RATIO,
 ) -> Diagnosis:
     """Find what the nominal model gets wrong, name the causes, extend it, measure the gain.
 
@@ -479,6 +480,10 @@ def diagnose(
         Root-mean-square size of the detector's systematic error (pixels, per image
         coordinate) that the selection tests (:mod:`kvres_core.diagnosis.selection`) and the
         standard errors (Notes) allow for, image measurements only.
+    noise_ratio : float
+        The detector's error variance per image coordinate over the part the epipolar
+        departures see (:func:`~kvres_core.diagnosis.lack_of_fit.lack_of_fit`): 1 for errors
+        independent between the two images of a pair.
 
     Notes
     -----
@@ -559,6 +564,7 @@ def diagnose(
             n_params=n_params(judged.terms, prob),
             systematic_px=systematic_px,
             alpha=alpha,
+            noise_ratio=noise_ratio,
         )
     return Diagnosis(
         True,

@@ -15,6 +15,16 @@ departures (pixels of the left image) has variance about 4 sigma², and sigma is
 their mean square, clipped at ``clip`` robust sigmas (a camera that moves now and then spoils
 few differences).
 
+What the departures cannot see. An error shared by the two images of a pair (the same shift
+of the detected centre in both: the views differ by a few degrees, so foreshortening, blur,
+a shadow on the plate or low contrast bias both alike) cancels in the departure, yet it is
+in every held-out residual. With a share rho of the error variance common to the two images,
+the departures measure (1 - rho) of it; ``noise_ratio`` = 1 / (1 - rho) scales their
+variance back. Which part of the error is shared cannot be told from one pair (a shared
+shift is what a moved 3D point makes), so the ratio is a property of the detector, measured
+where the truth is known: the rendered missions' held-out residual of the true model against
+the departures (README, :data:`NOISE_RATIO`), as ``systematic_px`` is.
+
 The test. With z = clip(r / sigma, -c, c) for the held-out residual numbers r of the extended
 model, the statistic is
 
@@ -22,13 +32,16 @@ model, the statistic is
 
 (Z a unit normal; p parameters fitted on n_fit numbers inflate the held-out residual; the
 detector's systematic error of rms ``systematic_px`` is allowed for, as in the selection),
-referred to an F distribution with (held-out numbers, the noise's effective degrees of
-freedom). Beside it, a runs test of the departures in time order asks whether the cameras'
-relative calibration moves in a way the model does not say (a camera that jumps back and
-forth); ``p_value`` is twice the smaller of the two (Bonferroni) and ``significant`` is
-p < alpha. ``strongest_factor`` is the pose factor, image position or time the residual
-follows most closely (largest rank correlation of a residual component over every pose),
-named only when that correlation is significant after a Bonferroni factor for the factors and
+referred to an F distribution with (the held-out mean square's degrees of freedom, the
+noise's effective ones). The first are Satterthwaite's from the poses' sums of clipped squares
+(k = 2 mean² / variance per pose): a pose's four numbers share errors and the detector's
+errors have heavy tails (a shadowed plate), so they count for fewer than four. Beside it, a
+runs test of the departures in time order asks whether the cameras' relative calibration
+moves in a way the model does not say (a camera that jumps back and forth); ``p_value`` is
+twice the smaller of the two (Bonferroni) and ``significant`` is p < alpha.
+``strongest_factor`` is the pose factor, image position or time the residual follows most
+closely (largest rank correlation of a residual component over every pose), named only when
+that correlation is significant after a Bonferroni factor for the factors and
 components tried.
 """
 
@@ -49,12 +62,22 @@ from kvres_core.diagnosis.findings import Unexplained
 from kvres_core.diagnosis.structure import rank_correlation, residual_structure
 from kvres_core.geometry.epipolar import DEFAULT_NOISE_PX, stereo_gaps
 
-__all__ = ["EpipolarNoise", "epipolar_noise", "lack_of_fit", "runs_test", "strongest_factor"]
+__all__ = [
+    "NOISE_RATIO",
+    "EpipolarNoise",
+    "epipolar_noise",
+    "lack_of_fit",
+    "runs_test",
+    "strongest_factor",
+]
 
 
 _COMPONENTS = ("left_du_px", "left_dv_px", "right_du_px", "right_dv_px")
 _GAUSS_MAD = 0.6744897501960817  # median |N(0, 1)|
 _DIFFERENCE_EFFICIENCY = 2.0 / 3.0  # successive differences share their terms
+#: The rendered detector's error variance per image coordinate over what the epipolar
+#: departures see (module docs), measured on rendered null missions (README).
+NOISE_RATIO = 1.0
 
 
 def _clipped_mean_square(clip: float) -> float:
@@ -222,6 +245,24 @@ def strongest_factor(
     return (best if p < alpha else None), float(rho_best)
 
 
+def _numerator_dof(r: FloatArray, clip: float) -> float:
+    """Degrees of freedom of the held-out mean square: Satterthwaite's, from the spread of the
+    poses' sums of clipped squares (a pose's four numbers share errors, and heavy tails widen
+    the spread), at most the count of numbers.
+
+    A sum distributed as a chi² with k degrees of freedom times a has mean a k and variance
+    2 a² k, so k = 2 mean² / variance; n poses give n k.
+    """
+    z2 = np.where(np.isfinite(r), np.clip(r, -clip, clip) ** 2, np.nan)
+    counted = np.sum(np.isfinite(z2), axis=1) > 0
+    per_pose = np.nansum(z2[counted], axis=1)
+    numbers = int(np.sum(np.isfinite(z2)))
+    if per_pose.size < 2 or float(np.var(per_pose, ddof=1)) <= 0.0:
+        return float(numbers)
+    k = 2.0 * float(np.mean(per_pose)) ** 2 / float(np.var(per_pose, ddof=1))
+    return float(min(numbers, per_pose.size * k))
+
+
 def _rms_length(r: FloatArray) -> float:
     sq = np.sum(r.reshape(r.shape[0], -1, 2) ** 2, axis=-1)
     return float(np.sqrt(np.nanmean(sq))) if np.any(np.isfinite(sq)) else math.nan
@@ -237,6 +278,7 @@ def lack_of_fit(
     systematic_px: float = 0.01,
     alpha: float = 0.05,
     clip: float = 4.0,
+    noise_ratio: float = NOISE_RATIO,
 ) -> Unexplained:
     """The ``unexplained`` verdict on the extended model (module docs).
 
@@ -258,11 +300,17 @@ def lack_of_fit(
         Level of the test.
     clip : float
         Where the standardised numbers are clipped (in noise sigmas).
+    noise_ratio : float
+        The detector's error variance per image coordinate over the part of it the epipolar
+        departures see (module docs): 1 for errors independent between the two images;
+        :data:`NOISE_RATIO` for the rendered detector.
     """
+    if not noise_ratio >= 1.0:
+        raise ValueError(f"noise_ratio must be >= 1, got {noise_ratio!r}")
     mask = np.asarray(train, dtype=bool)
     residual = meas.observed() - predict_changed(world, meas, changes)
     noise = epipolar_noise(world, meas, changes, clip=clip)
-    sigma = noise.sigma_px
+    sigma = noise.sigma_px * math.sqrt(noise_ratio)
     test = ~mask & np.isfinite(sigma) & (sigma > 0)
     r = residual[test] / sigma[test][:, None]
     z = np.clip(r[np.isfinite(r)], -clip, clip)
@@ -281,7 +329,7 @@ def lack_of_fit(
     # E[clip(Z)²] for a unit normal Z: the clipped numbers' mean square under the null
     expected = _clipped_mean_square(clip) * (1.0 + n_params / n_fit) + sys2
     f_stat = float(np.mean(z**2)) / expected
-    p_fit = float(stats.f.sf(f_stat, z.size, noise.dof))
+    p_fit = float(stats.f.sf(f_stat, _numerator_dof(r, clip), noise.dof))
     # the residual beyond the noise, or the cameras' relative calibration moving in time
     p_cameras = noise.p_value if math.isfinite(noise.p_value) else 1.0
     p_value = min(1.0, 2.0 * min(p_fit, p_cameras))
