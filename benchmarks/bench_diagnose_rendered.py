@@ -21,6 +21,11 @@ shared with other work; the default of 2 seeds takes about 12 to 30::
 
     .venv/bin/python benchmarks/bench_diagnose_rendered.py --seeds 2 --poses 60 --workers 2
     .venv/bin/python benchmarks/bench_diagnose_rendered.py --scenarios joint_offset/onset,null
+    .venv/bin/python benchmarks/bench_diagnose_rendered.py --scenarios null --save KEPT
+    .venv/bin/python benchmarks/bench_diagnose_rendered.py --replay KEPT   # diagnose them again
+
+``--save`` keeps each trial's accepted detections (with the truth), so that a change of the
+diagnosis can be judged again on the same rendered missions without rendering them.
 
 Driven trials (a right camera turning with temperature, a joint encoder's scale error, a
 compliance that follows the rover's pitch) are scored on the per-unit rate; "outside" trials
@@ -48,8 +53,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from kvres_core.diagnosis.causes import Cause
+from kvres_core.diagnosis.diagnose import diagnose
 from kvres_core.diagnosis.findings import Finding
-from kvres_core.diagnosis.results import diagnose_results
+from kvres_core.diagnosis.results import DatasetDiagnosis, diagnose_results
 from kvres_core.io.dataset import read_dataset
 from kvres_core.pipeline import process_dataset
 from kvres_core.sim import Effect, NuisanceRates, mer_rig, simulate
@@ -228,14 +234,48 @@ def trial(
                 "fiducials": dataset.fiducials,
                 "model_set": dataset.model_sets["atlo"],
                 "spec_mm": dataset.meta.spec_mm,
+                "sols": [p.sol for p in dataset.poses],
             }
             out = Path(save) / f"{scenario.replace('/', '_')}-{seed}.pkl"
             out.parent.mkdir(parents=True, exist_ok=True)
             out.write_bytes(pickle.dumps(kept))
     finally:
         shutil.rmtree(root, ignore_errors=True)
-    d = outcome.diagnosis
     sols = [p.sol for p in dataset.poses]
+    return judge(scenario, kind, seed, effects, outcome, sols, time.perf_counter() - start)
+
+
+def replay(path: Path) -> dict[str, Any]:
+    """Diagnose a kept trial's accepted detections again (the current code) and judge it."""
+    kept = pickle.loads(path.read_bytes())
+    kind = next(k for name, k, _ in SCENARIOS if name == kept["scenario"])
+    start = time.perf_counter()
+    meas = kept["measurements"]
+    result = diagnose(
+        meas,
+        arm=kept["arm"],
+        fiducials=kept["fiducials"],
+        model_set=kept["model_set"],
+        seed=kept["seed"],
+        spec_mm=kept["spec_mm"],
+    )
+    outcome = DatasetDiagnosis(result, meas, kept["model_set"], kept["fiducials"])
+    sols = list(kept.get("sols", meas.sol))
+    seconds = time.perf_counter() - start
+    return judge(kept["scenario"], kind, kept["seed"], kept["effects"], outcome, sols, seconds)
+
+
+def judge(
+    scenario: str,
+    kind: str,
+    seed: int,
+    effects: list[Effect],
+    outcome: DatasetDiagnosis,
+    sols: list[float],
+    seconds: float,
+) -> dict[str, Any]:
+    """The scores of a trial's diagnosis (module docs)."""
+    d = outcome.diagnosis
     row: dict[str, Any] = {
         "scenario": scenario,
         "seed": seed,
@@ -247,7 +287,7 @@ def trial(
         "ok": d.ok,
         "findings": [f"{f.cause.label}/{f.driver or f.form}" for f in d.findings],
         "not_confirmed": len(d.not_confirmed),
-        "seconds": time.perf_counter() - start,
+        "seconds": seconds,
     }
     flagged = d.unexplained is not None and d.unexplained.significant
     row["unexplained"] = flagged
@@ -329,6 +369,11 @@ def main() -> None:
     parser.add_argument(
         "--save", default="", help="directory to keep each trial's accepted detections in"
     )
+    parser.add_argument(
+        "--replay",
+        default="",
+        help="diagnose the trials kept in this directory (--save) again instead of rendering",
+    )
     args = parser.parse_args()
     chosen = [s for s in args.scenarios.split(",") if s]
     unknown = sorted(set(chosen) - {name for name, _, _ in SCENARIOS})
@@ -342,21 +387,33 @@ def main() -> None:
     ]
     start = time.perf_counter()
     rows: dict[str, list[dict[str, Any]]] = defaultdict(list)
-    with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        for row in pool.map(trial, *zip(*jobs, strict=True)):
-            rows[row["scenario"]].append(row)
-            if args.verbose:
-                print(
-                    f"{row['scenario']} seed {row['seed']}: hit={row['hit']} "
-                    f"findings={row['findings']} checks={_checks(row)} "
-                    f"truth={row['effects']} ({row['seconds']:.0f} s)",
-                    flush=True,
-                )
+    if args.replay:
+        kept = sorted(Path(args.replay).glob("*.pkl"))
+        names = {name.replace("/", "_"): name for name, _, _ in SCENARIOS}
+        kept = [p for p in kept if not chosen or names.get(p.stem.rsplit("-", 1)[0]) in chosen]
+        outcomes = map(replay, kept)
+    else:
+        pool = ProcessPoolExecutor(max_workers=args.workers)
+        outcomes = pool.map(trial, *zip(*jobs, strict=True))
+    for row in outcomes:
+        rows[row["scenario"]].append(row)
+        if args.verbose:
+            print(
+                f"{row['scenario']} seed {row['seed']}: hit={row['hit']} "
+                f"findings={row['findings']} checks={_checks(row)} "
+                f"truth={row['effects']} ({row['seconds']:.0f} s)",
+                flush=True,
+            )
+    if not args.replay:
+        pool.shutdown()
     elapsed = time.perf_counter() - start
-    print(
-        f"diagnosis through rendered images: {args.seeds} seed(s) x {args.poses} full-resolution"
-        f" poses per scenario, {args.workers} workers"
-    )
+    if args.replay:
+        print(f"diagnosis of the rendered trials kept in {args.replay}, diagnosed again")
+    else:
+        print(
+            f"diagnosis through rendered images: {args.seeds} seed(s) x {args.poses} "
+            f"full-resolution poses per scenario, {args.workers} workers"
+        )
     print(
         f"{'scenario':30s} {'trials':>6s} {'hits':>5s} {'named':>5s} {'|err|/se':>8s} "
         f"{'rel.err':>7s} {'onset±':>6s} {'gain':>6s} {'accept':>6s} {'unexpl':>6s}"
@@ -388,6 +445,8 @@ def main() -> None:
             f"null missions: {len(nulls) - false} of {len(nulls)} clean; {found} with a finding, "
             f"{flagged} flagged unexplained (false-discovery rate {false / len(nulls):.2f})"
         )
+        p_values = sorted(r["unexplained_p"] for r in nulls)
+        print("their unexplained p-values: " + " ".join(f"{p:.2g}" for p in p_values))
     print(
         "medians over trials: |err|/se = largest component error in standard errors, rel.err ="
         " |estimate - truth| / |truth| (driven: of the per-unit rate), onset± in sols, gain of"

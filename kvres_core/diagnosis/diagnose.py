@@ -430,6 +430,7 @@ def diagnose(
     refine_iterations: int = 3,
     systematic_px: float = 0.01,
     noise_ratio: float = NOISE_RATIO,
+    unexplained_alpha: float = 0.01,
 ) -> Diagnosis:
     """Find what the nominal model gets wrong, name the causes, extend it, measure the gain.
 
@@ -484,6 +485,11 @@ def diagnose(
         The detector's error variance per image coordinate over the part the epipolar
         departures see (:func:`~kvres_core.diagnosis.lack_of_fit.lack_of_fit`): 1 for errors
         independent between the two images of a pair.
+    unexplained_alpha : float
+        Level of the ``unexplained`` verdict. A null mission is clean only when neither the
+        selection (family-wise ``alpha``) nor the verdict speaks, so the verdict gets a fifth
+        of that budget; the effects outside every form measured so far gave p-values either
+        far below it or above 0.02 (README).
 
     Notes
     -----
@@ -521,6 +527,8 @@ def diagnose(
             False, reason, name, meas.kind, baseline, (), empty, world0, math.nan, train_mask
         )
 
+    if not 0.0 < unexplained_alpha < 1.0:
+        raise ValueError(f"unexplained_alpha must lie in (0, 1), got {unexplained_alpha!r}")
     if not systematic_px >= 0.0:
         raise ValueError(f"systematic_px must be >= 0, got {systematic_px!r}")
     if min_poses is None:
@@ -563,7 +571,7 @@ def diagnose(
             changes=judged.changes_all,
             n_params=n_params(judged.terms, prob),
             systematic_px=systematic_px,
-            alpha=alpha,
+            alpha=unexplained_alpha,
             noise_ratio=noise_ratio,
         )
     return Diagnosis(

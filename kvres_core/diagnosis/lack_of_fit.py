@@ -77,7 +77,7 @@ _GAUSS_MAD = 0.6744897501960817  # median |N(0, 1)|
 _DIFFERENCE_EFFICIENCY = 2.0 / 3.0  # successive differences share their terms
 #: The rendered detector's error variance per image coordinate over what the epipolar
 #: departures see (module docs), measured on rendered null missions (README).
-NOISE_RATIO = 1.0
+NOISE_RATIO = 1.6
 
 
 def _clipped_mean_square(clip: float) -> float:

@@ -2,7 +2,8 @@
 
 Scenes are synthetic (tests/diagnose_scenes.py): the true projection of the plate through the
 true world under hidden effects, plus Gaussian noise of the rendered detector's size, with the
-simulated mission's climate (temperature follows the season and the time of day).
+simulated mission's climate (temperature follows the season and the time of day). The noise
+is independent between the two images, so the diagnosis is told ``noise_ratio=1``.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ def _diagnose(scene: Scene, **options: object) -> Diagnosis:
         arm=w.arm,
         fiducials=dict(w.targets),
         model_set=ModelSet("atlo", w.left, w.right),
-        **options,  # type: ignore[arg-type]
+        **{"noise_ratio": 1.0, **options},  # type: ignore[arg-type]
     )
 
 
