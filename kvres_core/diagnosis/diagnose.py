@@ -374,11 +374,24 @@ def _fit_and_judge(
     spec_mm: float,
 ) -> _Judged:
     """Fit the selected terms jointly, judge each on the held-out rows, refit without the
-    ones that make held-out data worse until every one left lowers it."""
+    ones that make held-out data worse until every one left lowers it.
+
+    A finding must also beat the others refitted without it: with two or more, each (weakest
+    first) is dropped when the joint fit of the others alone gives a held-out mean residual
+    at or below that of the model with it. Judged in the order of strength only, a finding
+    can confirm itself by distorting a stronger one: a right-camera translation with a step
+    and a drift in sol took over the seasonal part of a rotation following temperature
+    (rendered, 150 poses), so the rotation came out 10 % short and the pair gained 0.915 on
+    held-out data where the rotation alone gained 0.921.
+    """
     test = meas.subset(~prob.train)
     index = list(range(len(terms)))
     not_confirmed: list[Finding] = []
-    while True:
+
+    def key(i: int) -> tuple[Cause, str, str | None]:
+        return terms[i].cause, terms[i].form, terms[i].driver
+
+    def judged(index: list[int]) -> tuple[list[Finding], list[Finding], Mapping[str, float], float]:
         drafts, sigma2 = _drafts(
             prob,
             [terms[i] for i in index],
@@ -389,12 +402,21 @@ def _fit_and_judge(
             refine_iterations=refine_iterations,
             systematic_px=systematic_px,
         )
-        kept, dropped, held_after = confirm_findings(drafts, world, test, held_nominal, spec_mm)
+        return (*confirm_findings(drafts, world, test, held_nominal, spec_mm), sigma2)
+
+    while True:
+        kept, dropped, held_after, sigma2 = judged(index)
         if not dropped:
-            break
+            for f in reversed(kept[1:]):  # the weakest first
+                others = [i for i in index if key(i) != (f.cause, f.form, f.driver)]
+                if judged(others)[2]["mean_mm"] <= held_after["mean_mm"]:
+                    dropped = [f]
+                    break
+            if not dropped:
+                break
         not_confirmed += dropped
         gone = {(f.cause, f.form, f.driver) for f in dropped}
-        index = [i for i in index if (terms[i].cause, terms[i].form, terms[i].driver) not in gone]
+        index = [i for i in index if key(i) not in gone]
     by_cause = {terms[i].cause: terms[i] for i in index}
     factors = meas.factors()
     return _Judged(

@@ -14,9 +14,11 @@ import math
 import numpy as np
 import pytest
 
+import kvres_core.diagnosis.diagnose as diagnose_module
 import kvres_core.diagnosis.lack_of_fit as lof_module
-from kvres_core.diagnosis.causes import Cause
+from kvres_core.diagnosis.causes import Cause, predict, residual_3d
 from kvres_core.diagnosis.diagnose import Diagnosis, confirm_findings, diagnose
+from kvres_core.diagnosis.findings import Term, held_out_summary, split_train_test
 from kvres_core.diagnosis.lack_of_fit import runs_test
 from kvres_core.io.dataset import ModelSet
 from kvres_core.sim import Effect
@@ -110,6 +112,29 @@ def test_a_finding_that_makes_held_out_data_worse_is_not_confirmed() -> None:
     assert not kept and dropped[0].gain < 0.0
     report = dataclasses.replace(result, findings=(), not_confirmed=tuple(dropped)).to_report()
     assert report["findings"] == [] and report["not_confirmed"][0]["gain"] < 0.0
+
+
+def test_a_finding_that_only_distorts_a_stronger_one_is_not_confirmed() -> None:
+    # a joint-1 offset hidden; forced beside it a base rotation (about z they look alike):
+    # the joint fit splits the effect between them, so the offset alone *from that fit* gains
+    # little and the pair seems to add; refitted alone the offset gains as much as the pair
+    effect = Effect("joint_offset", (("joint", 1),), (0.003,))
+    scene = make_scene([effect], seed=0, n_poses=120, noise_px=NOISE_PX)
+    meas, world = scene.measurements, scene.nominal
+    train = split_train_test(meas.n, test_fraction=0.3, seed=0, sol=meas.sol)
+    residual = meas.observed() - predict(world, meas)
+    held = held_out_summary(residual_3d(world, meas.subset(~train)), spec_mm=10.0)
+    offset, base = Cause.make("joint_offset", joint=1), Cause.make("base_rotation")
+    prob, _ = diagnose_module._problem(
+        world, meas, residual, train, [offset, base], ("constant",), 3, 0.01, (), False
+    )
+    judged = diagnose_module._fit_and_judge(
+        prob, [Term(offset, "constant"), Term(base, "constant")], [(), ()], [0.0, 0.0], world,
+        meas, held, refine_iterations=3, systematic_px=0.01, spec_mm=10.0,
+    )  # fmt: skip
+    assert [f.cause for f in judged.findings] == [offset]
+    assert [f.cause for f in judged.not_confirmed] == [base]
+    assert judged.findings[0].gain >= judged.not_confirmed[0].gain > 0.0
 
 
 @pytest.mark.parametrize(
