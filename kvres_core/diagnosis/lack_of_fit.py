@@ -320,7 +320,8 @@ def lack_of_fit(
     factor, rho = strongest_factor(world, meas, changes, alpha=alpha)
     how = (
         "epipolar departures (one robust field per resolution, extended cameras): clipped "
-        "mean square of successive differences in time; runs test for cameras moving"
+        "mean square of successive differences in time, variance times the detector's noise "
+        f"ratio {noise_ratio:g} (errors shared by the two images); runs test for cameras moving"
     )
     if z.size < 4 or noise.dof < 8:
         return Unexplained(False, math.nan, test_rms, noise_rms, factor, rho, how)
