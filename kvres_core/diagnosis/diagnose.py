@@ -84,7 +84,7 @@ from kvres_core.diagnosis.findings import (
     held_out_summary,
     split_train_test,
 )
-from kvres_core.diagnosis.lack_of_fit import epipolar_noise, lack_of_fit
+from kvres_core.diagnosis.lack_of_fit import NOISE_RATIO, epipolar_noise, lack_of_fit
 from kvres_core.diagnosis.orientation_evidence import orientation_observations
 from kvres_core.diagnosis.selection import Problem, n_params, rescan, revisit_forms, select
 from kvres_core.io.dataset import ModelSet
@@ -377,11 +377,24 @@ def _fit_and_judge(
     spec_mm: float,
 ) -> _Judged:
     """Fit the selected terms jointly, judge each on the held-out rows, refit without the
-    ones that make held-out data worse until every one left lowers it."""
+    ones that make held-out data worse until every one left lowers it.
+
+    A finding must also beat the others refitted without it: with two or more, each (weakest
+    first) is dropped when the joint fit of the others alone gives a held-out mean residual
+    at or below that of the model with it. Judged in the order of strength only, a finding
+    can confirm itself by distorting a stronger one: a right-camera translation with a step
+    and a drift in sol took over the seasonal part of a rotation following temperature
+    (rendered, 150 poses), so the rotation came out 10 % short and the pair gained 0.915 on
+    held-out data where the rotation alone gained 0.921.
+    """
     test = meas.subset(~prob.train)
     index = list(range(len(terms)))
     not_confirmed: list[Finding] = []
-    while True:
+
+    def key(i: int) -> tuple[Cause, str, str | None]:
+        return terms[i].cause, terms[i].form, terms[i].driver
+
+    def judged(index: list[int]) -> tuple[list[Finding], list[Finding], Mapping[str, float], float]:
         drafts, sigma2 = _drafts(
             prob,
             [terms[i] for i in index],
@@ -392,12 +405,21 @@ def _fit_and_judge(
             refine_iterations=refine_iterations,
             systematic_px=systematic_px,
         )
-        kept, dropped, held_after = confirm_findings(drafts, world, test, held_nominal, spec_mm)
+        return (*confirm_findings(drafts, world, test, held_nominal, spec_mm), sigma2)
+
+    while True:
+        kept, dropped, held_after, sigma2 = judged(index)
         if not dropped:
-            break
+            for f in reversed(kept[1:]):  # the weakest first
+                others = [i for i in index if key(i) != (f.cause, f.form, f.driver)]
+                if judged(others)[2]["mean_mm"] <= held_after["mean_mm"]:
+                    dropped = [f]
+                    break
+            if not dropped:
+                break
         not_confirmed += dropped
         gone = {(f.cause, f.form, f.driver) for f in dropped}
-        index = [i for i in index if (terms[i].cause, terms[i].form, terms[i].driver) not in gone]
+        index = [i for i in index if key(i) not in gone]
     by_cause = {terms[i].cause: terms[i] for i in index}
     factors = meas.factors()
     return _Judged(
@@ -433,6 +455,8 @@ def diagnose(
     refine_iterations: int = 3,
     systematic_px: float = 0.01,
     orientation: bool = True,
+    noise_ratio: float = NOISE_RATIO,
+    unexplained_alpha: float = 0.01,
 ) -> Diagnosis:
     """Find what the nominal model gets wrong, name the causes, extend it, measure the gain.
 
@@ -488,6 +512,15 @@ def diagnose(
         beside the image positions (:func:`~kvres_core.diagnosis.orientation_evidence.
         orientation_observations`): image measurements of targets given as
         :class:`~kvres_core.detection.fiducials.Fiducial` (their face normal is needed).
+    noise_ratio : float
+        The detector's error variance per image coordinate over the part the epipolar
+        departures see (:func:`~kvres_core.diagnosis.lack_of_fit.lack_of_fit`): 1 for errors
+        independent between the two images of a pair.
+    unexplained_alpha : float
+        Level of the ``unexplained`` verdict. A null mission is clean only when neither the
+        selection (family-wise ``alpha``) nor the verdict speaks, so the verdict gets a fifth
+        of that budget; the effects outside every form measured so far gave p-values either
+        far below it or above 0.02 (README).
 
     Notes
     -----
@@ -526,6 +559,8 @@ def diagnose(
             False, reason, name, meas.kind, baseline, (), empty, world0, math.nan, train_mask
         )
 
+    if not 0.0 < unexplained_alpha < 1.0:
+        raise ValueError(f"unexplained_alpha must lie in (0, 1), got {unexplained_alpha!r}")
     if not systematic_px >= 0.0:
         raise ValueError(f"systematic_px must be >= 0, got {systematic_px!r}")
     if min_poses is None:
@@ -547,7 +582,7 @@ def diagnose(
         use_drivers,
     )
     if orientation:
-        prob = _with_orientation(prob, world0, meas, fiducials)
+        prob = _with_orientation(prob, world0, meas, fiducials, noise_ratio)
     judged = _select_and_judge(
         prob,
         usable,
@@ -570,7 +605,8 @@ def diagnose(
             changes=judged.changes_all,
             n_params=n_params(judged.terms, prob),
             systematic_px=systematic_px,
-            alpha=alpha,
+            alpha=unexplained_alpha,
+            noise_ratio=noise_ratio,
         )
     return Diagnosis(
         True,
@@ -720,9 +756,14 @@ def _with_orientation(
     world0: World,
     meas: Measurements,
     fiducials: Sequence[Fiducial] | Mapping[str, npt.ArrayLike],
+    noise_ratio: float,
 ) -> Problem:
     """The problem with two orientation rows per pose beside the image positions, when the
-    measurements carry measured normals of targets whose face normal is known (else as is)."""
+    measurements carry measured normals of targets whose face normal is known (else as is).
+
+    Each row, whitened by its own standard error, is put on the image positions' noise scale:
+    the epipolar departures' sigma times the square root of ``noise_ratio`` (what they miss of
+    the detector's error, :func:`~kvres_core.diagnosis.lack_of_fit.lack_of_fit`)."""
     if meas.kind != "image" or not meas.has_normals or isinstance(fiducials, Mapping):
         return prob
     normals = {f.name: f.unit_normal for f in fiducials}
@@ -732,6 +773,7 @@ def _with_orientation(
         return prob
     # rows of a resolution with too few pairs for its own noise take the others' median
     scale = np.where(np.isfinite(noise) & (noise > 0.0), noise, float(np.median(finite)))
+    scale = scale * math.sqrt(noise_ratio)
     rows = orientation_observations(world0, meas, normals, list(prob.jac), scale=scale)
     if rows.n_used == 0:
         return prob
