@@ -2,14 +2,15 @@
 
 At start-up the database is migrated to the latest schema, the job runner resumes the jobs a
 previous server left running and starts on the queue; at shut-down it stops (a running job
-stays ``running`` and resumes next time).
+stays ``running`` and resumes next time). With ``KVRES_RUN_JOBS=false`` the process runs no jobs
+(``kvres jobs`` runs them beside several web workers: :mod:`app.jobs.setup` builds the runner for
+both).
 """
 
 from __future__ import annotations
 
-import multiprocessing
 from collections.abc import AsyncIterator
-from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures import Executor
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI, Request
@@ -21,14 +22,10 @@ from starlette.types import ASGIApp
 
 from app.api.main import api_router
 from app.core.config import Settings, get_settings, resolve_secret_key
-from app.core.db import make_engine, make_session_factory, upgrade_database
 from app.core.errors import AppError, app_error_handler
 from app.core.middleware import ConcurrencyLimitMiddleware, SecurityHeadersMiddleware
 from app.core.throttle import LoginThrottle
-from app.jobs.base import JobContext
-from app.jobs.cluster import DaskExecutor, PathMap
-from app.jobs.kinds import JOB_KINDS
-from app.jobs.runner import JobRunner
+from app.jobs.setup import make_executor, running_jobs
 from app.web.api_docs import router as api_docs_router
 from app.web.pages import STATIC_DIR
 from app.web.pages import router as pages_router
@@ -59,18 +56,6 @@ async def _pool_timeout_handler(request: Request, exc: Exception) -> JSONRespons
     return await app_error_handler(request, AppError("server_busy", retry_after_s=_POOL_RETRY_S))
 
 
-def make_executor(settings: Settings) -> Executor:
-    """The local pool of ``settings.workers`` processes (or threads), or a Dask client."""
-    if settings.executor == "dask":
-        from app.jobs.cluster import make_dask_executor
-
-        return make_dask_executor(scheduler=settings.dask_scheduler, workers=settings.workers)
-    if settings.executor == "thread":
-        return ThreadPoolExecutor(settings.workers, thread_name_prefix="kvres-work")
-    # Not fork: the server has threads, and forking a threaded process is unsafe.
-    return ProcessPoolExecutor(settings.workers, mp_context=multiprocessing.get_context("spawn"))
-
-
 def create_app(settings: Settings | None = None, *, executor: Executor | None = None) -> FastAPI:
     """The app for ``settings`` (default: from the environment).
 
@@ -81,40 +66,13 @@ def create_app(settings: Settings | None = None, *, executor: Executor | None = 
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        url = settings.resolved_database_url
-        upgrade_database(url)
-        engine = make_engine(url, pool_size=settings.database_pool_size)
-        sessions = make_session_factory(engine)
-        pool = executor or make_executor(settings)
-        # A Dask cluster heals itself (nannies restart workers, tasks run again elsewhere).
-        heals = executor is not None or isinstance(pool, DaskExecutor)
-        slots = pool.worker_slots() if isinstance(pool, DaskExecutor) else settings.workers
-        runner = JobRunner(
-            session_factory=sessions,
-            executor=pool,
-            kinds=JOB_KINDS,
-            context=JobContext(
-                data_dir=settings.data_dir.resolve(),
-                pipeline=settings.pipeline,
-                max_image_pixels=settings.max_image_pixels,
-                worker_paths=PathMap.parse(settings.worker_paths),
-            ),
-            poll_interval_s=settings.job_poll_interval_s,
-            max_in_flight=2 * max(slots, settings.workers),
-            replace_executor=None if heals else lambda: make_executor(settings),
-        )
-        app.state.settings = settings
-        app.state.sessions = sessions
-        app.state.runner = runner
-        if settings.run_jobs:
-            runner.start()
-        try:
+        with running_jobs(settings, executor=executor) as (sessions, runner):
+            app.state.settings = settings
+            app.state.sessions = sessions
+            app.state.runner = runner
+            if settings.run_jobs:
+                runner.start()
             yield
-        finally:
-            runner.stop()
-            if executor is None:
-                runner.executor.shutdown(wait=True, cancel_futures=True)
-            engine.dispose()
 
     app = FastAPI(
         title="KVRes",

@@ -14,7 +14,7 @@ module             subcommands
 ``diagnose``       ``diagnose``
 ``refit``          ``refit``
 ``ingest``         ``ingest`` (into the web app's database)
-``server``         ``serve``, ``demo``, ``db upgrade``, ``user add|logout``
+``server``         ``serve``, ``jobs``, ``demo``, ``db upgrade``, ``user add|logout``
 =================  ====================================================================
 
 ``datasets`` (reading a dataset folder and detecting with a progress bar), ``progress`` and

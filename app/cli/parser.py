@@ -39,6 +39,16 @@ def _floats(text: str) -> list[float]:
     return values
 
 
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected at least 1, got {value!r}")
+    return value
+
+
 def _add_dataset_command(
     sub: Subparsers,
     name: str,
@@ -74,7 +84,21 @@ def _add_server(sub: Subparsers) -> None:
     p = sub.add_parser("serve", help="start the review web app (data folder: KVRES_DATA_DIR)")
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (127.0.0.1)")
     p.add_argument("--port", type=int, default=8000, help="port to listen on (8000)")
+    p.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=1,
+        help="web worker processes (1: that process also runs the jobs; more: none of them "
+        "does, one `kvres jobs` process is started beside them unless KVRES_RUN_JOBS=false)",
+    )
     p.set_defaults(handler="server:cmd_serve")
+
+    p = sub.add_parser(
+        "jobs",
+        help="run the job queue without a web server, until SIGTERM or SIGINT "
+        "(beside web servers started with KVRES_RUN_JOBS=false)",
+    )
+    p.set_defaults(handler="server:cmd_jobs")
 
     p = sub.add_parser(
         "demo",

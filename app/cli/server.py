@@ -1,5 +1,5 @@
-"""The server-side ``kvres`` subcommands: ``serve``, ``demo``, ``db upgrade``, ``user add``,
-``user logout``.
+"""The server-side ``kvres`` subcommands: ``serve``, ``jobs``, ``demo``, ``db upgrade``,
+``user add``, ``user logout``.
 
 :mod:`app.cli.parser` holds their arguments; each handler returns the exit status.
 """
@@ -9,10 +9,14 @@ from __future__ import annotations
 import argparse
 import getpass
 import logging
+import os
+import signal
+import subprocess
 import sys
+import threading
 from typing import TextIO
 
-__all__ = ["cmd_db", "cmd_demo", "cmd_serve", "cmd_user"]
+__all__ = ["cmd_db", "cmd_demo", "cmd_jobs", "cmd_serve", "cmd_user"]
 
 log = logging.getLogger("kvres")
 
@@ -28,7 +32,79 @@ def cmd_serve(args: argparse.Namespace) -> int:
     settings = get_settings()
     log.info("data folder %s", settings.data_dir.resolve())
     log.info("serving on http://%s:%d/ (API docs at /docs)", args.host, args.port)
-    uvicorn.run("app.main:app", host=args.host, port=args.port, log_level="info")
+    if args.workers == 1:
+        uvicorn.run("app.main:app", host=args.host, port=args.port, log_level="info")
+        return 0
+    from app.core.db import upgrade_database
+
+    # Migrated once here: processes starting together would each apply the same migrations.
+    upgrade_database(settings.resolved_database_url)
+    # Several web workers: none runs jobs (each runner would put the others' running jobs back
+    # in the queue at start); one ``kvres jobs`` process beside them does, unless jobs are off.
+    jobs = _JobProcess() if settings.run_jobs else None
+    os.environ["KVRES_RUN_JOBS"] = "false"  # what the workers uvicorn spawns read
+    try:
+        uvicorn.run(
+            "app.main:app",
+            host=args.host,
+            port=args.port,
+            log_level="info",
+            workers=args.workers,
+        )
+    finally:
+        if jobs is not None:
+            jobs.stop()
+    return 0
+
+
+class _JobProcess:
+    """``kvres jobs`` as a child with this process's environment; an early exit is logged."""
+
+    def __init__(self) -> None:
+        self._stopping = threading.Event()
+        self._process = subprocess.Popen([sys.executable, "-m", "app.cli", "jobs"])
+        log.info("job runner in process %d", self._process.pid)
+        threading.Thread(target=self._watch, name="kvres-jobs-watch", daemon=True).start()
+
+    def _watch(self) -> None:
+        status = self._process.wait()
+        if not self._stopping.is_set():
+            log.error("the job process exited with status %d: no jobs run now", status)
+
+    def stop(self, *, timeout_s: float = 40.0) -> None:
+        """SIGTERM, then SIGKILL if it is still there after ``timeout_s``."""
+        self._stopping.set()
+        if self._process.poll() is None:
+            self._process.terminate()
+        try:
+            self._process.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            log.warning("the job process did not stop in %.0f s: killed", timeout_s)
+            self._process.kill()
+            self._process.wait()
+
+
+def cmd_jobs(args: argparse.Namespace) -> int:
+    from app.core.config import get_settings
+    from app.jobs.setup import running_jobs
+
+    settings = get_settings()
+    log.info("data folder %s", settings.data_dir.resolve())
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: object) -> None:
+        stop.set()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        with running_jobs(settings) as (_, runner):
+            runner.start()
+            log.info("running jobs (%d workers) until SIGTERM or SIGINT", settings.workers)
+            stop.wait()
+            log.info("stopping: a running job stays running and resumes at the next start")
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
     return 0
 
 
