@@ -22,6 +22,7 @@ from tests.processes import free_port, serving
 
 SECRET = "workers-test-secret-key-of-32-characters-or-more"
 CONNECTIONS = 40
+KVRES = [sys.executable, "-m", "app.cli"]
 
 
 def _env(data_dir: Path) -> dict[str, str]:
@@ -77,14 +78,13 @@ def served(tmp_path: Path) -> Iterator[tuple[str, int, list[psutil.Process]]]:
     env = _env(tmp_path / "data")
     # A fresh data folder: the server, not ``user add``, makes the database.
     port = free_port()
-    command = [sys.executable, "-m", "app.cli", "serve", "--workers", "2", "--port", str(port)]
+    command = [*KVRES, "serve", "--workers", "2", "--port", str(port)]
     seen: list[psutil.Process] = []
     with serving(
         command, port=port, env=env, log_path=tmp_path / "server.log", timeout_s=60
     ) as url:
         subprocess.run(
-            [sys.executable, "-m", "app.cli", "user", "add", "admin", "--password-stdin"]
-            + ["--role", "admin"],
+            [*KVRES, "user", "add", "admin", "--role", "admin", "--password-stdin"],
             input=PASSWORD + "\n",
             env=env,
             check=True,
