@@ -2,11 +2,13 @@
 
     python benchmarks/bench_app.py [--poses 100000] [--database sqlite|postgresql]
                                    [--requests 20] [--json FILE] [--endpoint NAME ...]
+                                   [--server-workers 1]
 
 For each database a fresh one is built in a temporary folder by bulk SQL through the models'
 tables (one rig, model set and dataset; ``--poses`` poses with one detection and residual each;
 a verdict by another reviewer on every fourth detection; every foreign key and constraint
-valid), then the server is started (one uvicorn process, no job runner) and each endpoint is
+valid), then the server is started (uvicorn with ``--server-workers`` web worker processes,
+default 1, as ``kvres serve --workers N`` runs them; no job runner) and each endpoint is
 requested ``--requests`` times one at a time (c1), then ``--requests`` times from 8 clients at
 once (c8), logged in as a reviewer:
 
@@ -21,12 +23,12 @@ computing again.
 
 Printed per database: each endpoint's first request (timed apart: it computes what the
 server keeps), then p50 / p95 / p99 in ms per endpoint and concurrency, and the server's peak
-RSS. A request answered with an error, or not answered within ``--timeout`` seconds, is
-timed and counted (``errors``), not retried.
-``--json FILE`` writes the same figures (each cell also has ``errors``, each endpoint
-``first_ms``):
-``{"poses": N, "databases": {"sqlite": {"rss_mb": .., "endpoints": {NAME: {"c1": {"p50_ms": ..,
-"p95_ms": .., "p99_ms": ..}, "c8": {...}}}}, "postgresql": {...}}}``.
+RSS (summed over the uvicorn process and its children: each worker keeps its own figures).
+A request answered with an error, or not answered within ``--timeout`` seconds, is timed and
+counted (``errors``), not retried. ``--json FILE`` writes the same figures (each cell also has
+``errors``, each endpoint ``first_ms``):
+``{"poses": N, "server_workers": N, "databases": {"sqlite": {"rss_mb": .., "endpoints":
+{NAME: {"c1": {"p50_ms": .., "p95_ms": .., "p99_ms": ..}, "c8": {...}}}}, "postgresql": {...}}}``.
 """
 
 from __future__ import annotations
@@ -209,8 +211,9 @@ def _free_port() -> int:
 
 
 @contextlib.contextmanager
-def server(url: str, data_dir: Path) -> Iterator[tuple[str, psutil.Process]]:
-    """One uvicorn process on a free local port, no job runner; stopped at the end."""
+def server(url: str, data_dir: Path, workers: int) -> Iterator[tuple[str, psutil.Process]]:
+    """uvicorn with ``workers`` web workers on a free local port, no job runner; stopped at the
+    end."""
     port = _free_port()
     env = {
         **os.environ,
@@ -223,7 +226,9 @@ def server(url: str, data_dir: Path) -> Iterator[tuple[str, psutil.Process]]:
     }
     command = [sys.executable, "-m", "uvicorn", "app.main:app", "--host", "127.0.0.1"]
     process = subprocess.Popen(
-        [*command, "--port", str(port), "--log-level", "warning"], env=env, cwd=ROOT
+        [*command, "--port", str(port), "--log-level", "warning", "--workers", str(workers)],
+        env=env,
+        cwd=ROOT,
     )
     base = f"http://127.0.0.1:{port}"
     try:
@@ -246,7 +251,8 @@ def server(url: str, data_dir: Path) -> Iterator[tuple[str, psutil.Process]]:
 
 
 class PeakRss:
-    """Samples a process's resident memory every 50 ms in a thread; ``peak_mb`` at the end."""
+    """Samples the resident memory of a process and its children, summed, every 50 ms in a
+    thread; ``peak_mb`` at the end."""
 
     def __init__(self, process: psutil.Process) -> None:
         self.peak_mb = 0.0
@@ -256,9 +262,18 @@ class PeakRss:
 
     def _sample(self) -> None:
         while not self._stop.is_set():
-            with contextlib.suppress(psutil.Error):
-                self.peak_mb = max(self.peak_mb, self._process.memory_info().rss / 2**20)
+            total = 0
+            for process in (self._process, *self._children()):
+                with contextlib.suppress(psutil.Error):
+                    total += process.memory_info().rss
+            self.peak_mb = max(self.peak_mb, total / 2**20)
             self._stop.wait(0.05)
+
+    def _children(self) -> list[psutil.Process]:
+        try:
+            return self._process.children(recursive=True)
+        except psutil.Error:
+            return []
 
     def __enter__(self) -> PeakRss:
         self._thread.start()
@@ -431,7 +446,13 @@ def database_url(kind: str, folder: Path) -> Iterator[str]:
 
 
 def run(
-    kind: str, poses: int, requests: int, timeout_s: float, endpoints: tuple[str, ...] = ENDPOINTS
+    kind: str,
+    poses: int,
+    requests: int,
+    timeout_s: float,
+    endpoints: tuple[str, ...] = ENDPOINTS,
+    *,
+    server_workers: int = 1,
 ) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix=f"kvres-bench-app-{kind}-") as tmp:
         folder = Path(tmp)
@@ -439,7 +460,10 @@ def run(
             t0 = time.perf_counter()
             ids = build_database(url, poses)
             print(f"{kind}: built {poses} poses in {time.perf_counter() - t0:.1f} s", flush=True)
-            with server(url, folder / "data") as (base, process), PeakRss(process) as rss:
+            with (
+                server(url, folder / "data", server_workers) as (base, process),
+                PeakRss(process) as rss,
+            ):
                 endpoints = measure(base, ids, requests, timeout_s, endpoints)
             return {"rss_mb": round(rss.peak_mb, 1), "endpoints": endpoints}
 
@@ -457,16 +481,29 @@ def main() -> None:
         action="append",
         help="only these (default: the seven of the issue)",
     )
+    parser.add_argument(
+        "--server-workers", type=int, default=1, help="uvicorn web worker processes (1)"
+    )
     args = parser.parse_args()
     names = tuple(args.endpoint or ENDPOINTS)
     kinds = args.database or ["sqlite", "postgresql"]
     page = review_page_size()
     print(f"queue: limit={page}, the review page's ({REVIEW_SCRIPT.name}); queue500: limit=500")
-    result: dict[str, Any] = {"poses": args.poses, "queue_limit": page, "databases": {}}
+    if args.server_workers < 1:
+        parser.error(f"--server-workers must be at least 1, got {args.server_workers!r}")
+    result: dict[str, Any] = {
+        "poses": args.poses,
+        "server_workers": args.server_workers,
+        "queue_limit": page,
+        "databases": {},
+    }
     for kind in kinds:
-        result["databases"][kind] = run(kind, args.poses, args.requests, args.timeout, names)
+        result["databases"][kind] = run(
+            kind, args.poses, args.requests, args.timeout, names, server_workers=args.server_workers
+        )
     print(
-        f"\n{args.poses} poses; p50 / p95 / p99 ms; {args.requests} requests per cell;"
+        f"\n{args.poses} poses; {args.server_workers} server worker(s);"
+        f" p50 / p95 / p99 ms; {args.requests} requests per cell;"
         f" queue limit={page} (the review page's), queue500 limit=500\n"
     )
     print("| database | endpoint | first request | c1 | c8 |")
@@ -479,7 +516,7 @@ def main() -> None:
             ]
             first = "failed" if cell["first_ms"] is None else f"{cell['first_ms']:.0f}"
             print(f"| {kind} | {name} | {first} | {cells[0]} | {cells[1]} |")
-        print(f"| {kind} | server peak RSS | | {figures['rss_mb']:.0f} MB | |")
+        print(f"| {kind} | server peak RSS (all workers) | | {figures['rss_mb']:.0f} MB | |")
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2))
 

@@ -36,6 +36,7 @@ MODULES = [
     "app.jobs.cluster",
     "app.jobs.kinds",
     "app.jobs.runner",
+    "app.jobs.setup",
     "app.main",
     "app.models",
     "app.schemas",
