@@ -97,7 +97,11 @@ def served(tmp_path: Path) -> Iterator[tuple[str, int, list[psutil.Process]]]:
         seen.extend(_server_process(port).children(recursive=True))
     # After the server stopped, none of them is left.
     _, alive = psutil.wait_procs(seen, timeout=10)
-    assert alive == [], (alive, (tmp_path / "server.log").read_text())
+    log = (tmp_path / "server.log").read_text()
+    assert alive == [], (alive, log)
+    # The job process stopped on its SIGTERM (not killed), and was expected to.
+    assert "stopping: a running job stays running" in log
+    assert "the job process exited" not in log and "did not stop" not in log
 
 
 def _holding_workers(port: int, server: psutil.Process, client_ports: set[int]) -> Counter[int]:
