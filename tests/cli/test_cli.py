@@ -16,6 +16,7 @@ SUBCOMMANDS = [
     "refit",
     "diagnose",
     "serve",
+    "jobs",
     "demo",
     "ingest",
 ]
@@ -61,3 +62,11 @@ def test_help_imports_neither_the_numerics_nor_the_database() -> None:
         cwd=Path(__file__).resolve().parents[2],
     )
     assert done.stdout.strip() == "[]"
+
+
+def test_serve_workers_default_one_and_refuses_zero(capsys: pytest.CaptureFixture[str]) -> None:
+    assert build_parser().parse_args(["serve"]).workers == 1
+    assert build_parser().parse_args(["serve", "--workers", "3"]).workers == 3
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["serve", "--workers", "0"])
+    assert "argument --workers: expected at least 1, got 0" in capsys.readouterr().err

@@ -4,6 +4,7 @@ process beside them runs each job once, and stopping the server leaves no proces
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -163,3 +164,51 @@ def test_serve_two_workers_answer_and_run_each_job_once(
         rows = admin.get("/api/v1/detections", params={"dataset_id": dataset_id}).json()
         assert sorted(r["pose_key"] for r in rows) == sorted({r["pose_key"] for r in rows})
         assert len(rows) == 4
+
+
+def test_jobs_alone_runs_the_queue_and_stops_on_sigterm(tmp_path: Path) -> None:
+    from app.core.config import Settings
+    from app.core.db import make_engine, make_session_factory, session_scope, upgrade_database
+    from app.jobs.kinds import JOB_KINDS
+    from app.models import Job
+    from app.services.jobs import create_job
+
+    env = _env(tmp_path / "data")
+    settings = Settings(data_dir=tmp_path / "data", secret_key=SECRET, environment="test")
+    url = settings.resolved_database_url
+    upgrade_database(url)
+    dataset = write_browser_dataset(tmp_path / "dataset")
+    engine = make_engine(url)
+    try:
+        sessions = make_session_factory(engine)
+        with session_scope(sessions) as session:
+            params = {"path": str(dataset.resolve())}
+            job = create_job(
+                session=session, kind="ingest", params=params, user=None, kinds=list(JOB_KINDS)
+            )
+            job_id = job.id
+        log_path = tmp_path / "jobs.log"
+        with log_path.open("w") as log:
+            process = subprocess.Popen(
+                [*KVRES, "jobs"], env=env, stdout=log, stderr=subprocess.STDOUT
+            )
+            try:
+                deadline = time.monotonic() + 90
+                status = "queued"
+                while status in ("queued", "running") and time.monotonic() < deadline:
+                    time.sleep(0.1)
+                    with session_scope(sessions) as session:
+                        found = session.get(Job, job_id)
+                        assert found is not None
+                        status = found.status
+                process.send_signal(signal.SIGTERM)
+                returncode = process.wait(timeout=30)
+            finally:
+                if process.poll() is None:
+                    process.kill()
+                    process.wait()
+    finally:
+        engine.dispose()
+    assert status == "succeeded", log_path.read_text()
+    assert returncode == 0, log_path.read_text()
+    assert "stopping: a running job stays running" in log_path.read_text()
