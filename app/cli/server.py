@@ -62,7 +62,11 @@ class _JobProcess:
 
     def __init__(self) -> None:
         self._stopping = threading.Event()
-        self._process = subprocess.Popen([sys.executable, "-m", "app.cli", "jobs"])
+        # Its own session: a Ctrl+C in the terminal reaches the web workers, and this process
+        # stops the job process after them (so it does not look like an early exit).
+        self._process = subprocess.Popen(
+            [sys.executable, "-m", "app.cli", "jobs"], start_new_session=True
+        )
         log.info("job runner in process %d", self._process.pid)
         threading.Thread(target=self._watch, name="kvres-jobs-watch", daemon=True).start()
 
