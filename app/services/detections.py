@@ -67,6 +67,7 @@ from app.services.suspicion import (
     near_boundary,
     shipped_rule,
 )
+from app.services.versions import FigureCache, current
 
 __all__ = [
     "BOUNDARY_FRACTION",
@@ -86,6 +87,9 @@ __all__ = [
     "score_map",
     "shipped_rule",
 ]
+
+QUEUED = FigureCache(maxsize=64)
+"""The number of detections that need verdicts, per dataset and model set, by data version."""
 
 _CHUNK = 100
 _STREAM = 500
@@ -303,7 +307,9 @@ def _tally(session: Session, filters: QueueFilter) -> int | None:
 
     "Needs my verdict" is what needs verdicts less what of it the reviewer judged: one count
     on ``ix_detection_queued`` and one on the reviewer's verdicts (``ix_review_user``), not a
-    test of every queued detection against the reviewer's verdicts.
+    test of every queued detection against the reviewer's verdicts. The first, which grows
+    with the queue, is kept (:data:`QUEUED`) under the data versions read before it
+    (:mod:`app.services.versions`): counted again after any write of detections or reviews.
     """
     if not filters.needs_review or any(
         getattr(filters, f.name) not in (None, (), False)
@@ -322,7 +328,11 @@ def _tally(session: Session, filters: QueueFilter) -> int | None:
             )
         return query
 
-    total = session.scalar(narrowed(select(func.count()).select_from(Detection))) or 0
+    pair = (current(session), filters.model_set_id, filters.dataset_id)
+    total = QUEUED.get(
+        ("queued", *pair),
+        lambda: session.scalar(narrowed(select(func.count()).select_from(Detection))) or 0,
+    )
     if filters.unreviewed_by is not None:
         judged = (
             select(func.count())

@@ -10,6 +10,7 @@ from sqlalchemy import select
 
 from app.models import CameraModel, CameraModelSet, Detection, Residual
 from app.services.carry_over import carry_over_verdicts
+from app.services.detections import QUEUED
 from tests.api.test_refit import write_measured_mission
 from tests.factories import add_detection_rows, ingest, login, make_user, sessions, wait_for_job
 
@@ -189,3 +190,21 @@ def test_queue_count_reads_each_datasets_own_policy(client: TestClient) -> None:
     assert _assert_counts_match(client) == [6, 6, 6]
     assert _assert_counts_match(client, dataset_id=first["dataset_id"]) == [4, 4, 4]
     assert _assert_counts_match(client, dataset_id=second["dataset_id"]) == [2, 2, 2]
+
+
+def test_queue_length_is_kept_until_a_write_and_counted_again_after_it(
+    client: TestClient,
+) -> None:
+    add_detection_rows(client, poses=8, residual_mm=(12.0, 4.0, 15.0, 2.0, 3.0))
+    for user in REVIEWERS:
+        make_user(client, user)
+    first, ids = _queue(client, "ann")
+    hits = QUEUED.hits
+    again, _ = _queue(client, "ann")
+    assert (again, QUEUED.hits) == (first, hits + 1)  # nothing written: the kept length
+    # two others' verdicts take a detection out of the queue (the policy asks for two): the
+    # kept length is stale now, and ann must see the new one
+    _judge(client, "bob", ids[0])
+    _judge(client, "cyd", ids[0])
+    after, queue = _queue(client, "ann")
+    assert after == len(queue) == first - 1

@@ -12,7 +12,7 @@ from httpx import Response
 from sqlalchemy import event, select
 
 from app.models import Detection, Review
-from app.services.detections import shipped_rule
+from app.services.detections import QUEUED, shipped_rule
 from app.services.suspicion import suspicion_of
 from tests.bulk_rows import bulk_dataset
 from tests.factories import (
@@ -188,6 +188,7 @@ def test_a_queue_page_runs_as_many_statements_for_50_rows_as_for_5(client: TestC
     counts = []
     for limit in (5, 50):
         statements.clear()
+        QUEUED.clear()  # the queue's length is kept between requests: count it each time
         event.listen(engine, "before_cursor_execute", seen)
         try:
             page = client.get("/api/v1/detections", params={"queue": True, "limit": limit})
