@@ -1,5 +1,6 @@
-"""Servers the tests start as processes: a free loopback port, and a process that serves until
-its health check answers."""
+"""Servers the tests start as processes: a free loopback port, a process that serves until its
+health check answers, and the two calls every test of a live server makes (log in, wait for a
+job)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import time
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import httpx
 
@@ -57,3 +59,29 @@ def serving(
             except subprocess.TimeoutExpired:
                 process.kill()
                 process.wait()
+
+
+def http_login(client: httpx.Client, username: str, password: str, *, url: str = "") -> None:
+    """Log ``client`` in over HTTP (``url`` before each path, or the client's base URL) and keep
+    the session's CSRF token in its headers."""
+    token = client.get(f"{url}/api/v1/session").json()["csrf_token"]
+    response = client.post(
+        f"{url}/api/v1/login",
+        json={"username": username, "password": password},
+        headers={"X-CSRF-Token": token},
+    )
+    response.raise_for_status()
+    client.headers["X-CSRF-Token"] = response.json()["csrf_token"]
+
+
+def http_wait_job(
+    client: httpx.Client, job_id: int, *, url: str = "", timeout_s: float = 60.0
+) -> Any:
+    """The job's JSON once it has ended (succeeded, failed or cancelled)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        job = client.get(f"{url}/api/v1/jobs/{job_id}").json()
+        if job["status"] in ("succeeded", "failed", "cancelled"):
+            return job
+        time.sleep(0.1)
+    raise TimeoutError(f"job {job_id} did not finish")

@@ -19,7 +19,7 @@ import psutil
 import pytest
 
 from tests.factories import PASSWORD, write_browser_dataset
-from tests.processes import free_port, serving
+from tests.processes import free_port, http_login, http_wait_job, serving
 
 SECRET = "workers-test-secret-key-of-32-characters-or-more"
 CONNECTIONS = 40
@@ -39,24 +39,11 @@ def _env(data_dir: Path) -> dict[str, str]:
 
 
 def _login(client: httpx.Client, username: str) -> None:
-    token = client.get("/api/v1/session").json()["csrf_token"]
-    response = client.post(
-        "/api/v1/login",
-        json={"username": username, "password": PASSWORD},
-        headers={"X-CSRF-Token": token},
-    )
-    response.raise_for_status()
-    client.headers["X-CSRF-Token"] = response.json()["csrf_token"]
+    http_login(client, username, PASSWORD)
 
 
 def _wait_job(client: httpx.Client, job_id: int, timeout_s: float = 90.0) -> Any:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        job = client.get(f"/api/v1/jobs/{job_id}").json()
-        if job["status"] in ("succeeded", "failed", "cancelled"):
-            return job
-        time.sleep(0.1)
-    raise TimeoutError(f"job {job_id} did not finish")
+    return http_wait_job(client, job_id, timeout_s=timeout_s)
 
 
 def _server_process(port: int) -> psutil.Process:

@@ -13,7 +13,6 @@ import os
 import shutil
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -25,7 +24,7 @@ import httpx
 import pytest
 
 from tests.factories import PASSWORD, write_browser_dataset
-from tests.processes import free_port, serving
+from tests.processes import free_port, http_login, http_wait_job, serving
 
 CHROMIUM_ARGS = [
     "--headless",
@@ -96,24 +95,11 @@ class LiveServer:
 
 
 def _login(client: httpx.Client, url: str, username: str) -> None:
-    token = client.get(f"{url}/api/v1/session").json()["csrf_token"]
-    response = client.post(
-        f"{url}/api/v1/login",
-        json={"username": username, "password": PASSWORD},
-        headers={"X-CSRF-Token": token},
-    )
-    response.raise_for_status()
-    client.headers["X-CSRF-Token"] = response.json()["csrf_token"]
+    http_login(client, username, PASSWORD, url=url)
 
 
 def _wait_job(client: httpx.Client, url: str, job_id: int, timeout_s: float = 60.0) -> Any:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        job = client.get(f"{url}/api/v1/jobs/{job_id}").json()
-        if job["status"] in ("succeeded", "failed", "cancelled"):
-            return job
-        time.sleep(0.1)
-    raise TimeoutError(f"job {job_id} did not finish")
+    return http_wait_job(client, job_id, url=url, timeout_s=timeout_s)
 
 
 @pytest.fixture(scope="session")
