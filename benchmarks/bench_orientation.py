@@ -519,7 +519,7 @@ def print_found_faster(
                         continue
                     result = diagnose(
                         meas, arm=w.arm, fiducials=fiducials, model_set=model_set, seed=seed,
-                        orientation=use,
+                        orientation=use, noise_ratio=1.0,  # independent noise in the two images
                     )  # fmt: skip
                     if size == 0.0:
                         null_found[use] += int(bool(result.findings))

@@ -209,7 +209,8 @@ def _diagnose(scene, **kw):  # type: ignore[no-untyped-def]
     w = scene.nominal
     return diagnose(
         scene.measurements, arm=w.arm, fiducials=_rig().fiducials,
-        model_set=ModelSet("atlo", w.left, w.right), seed=0, **kw,
+        model_set=ModelSet("atlo", w.left, w.right), seed=0,
+        **{"noise_ratio": 1.0, **kw},  # the scenes' noise is independent in the two images
     )  # fmt: skip
 
 
