@@ -11,7 +11,7 @@ SHARED ?= ../shared
 # The API tests that run a second time against PostgreSQL (a throw-away server, tests/pg_server.py).
 PG_TESTS := $(addsuffix .py,$(addprefix tests/api/test_,database datasets detections export jobs \
   reviews runner queue queue_paging queue_count pipeline demo curation carry_over demo_curation \
-  sessions capacity throttle))
+  sessions capacity throttle summary_versions))
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV) || { \
