@@ -178,6 +178,57 @@ def add_detection_rows(
         }
 
 
+def add_second_model_set(
+    client: TestClient,
+    detection_ids: list[int],
+    shifts_px: list[float],
+    *,
+    auto_verdict: str | None = None,
+) -> list[int]:
+    """A second model set ("hips") of the rig of ``detection_ids``, with a detection of each of
+    their poses shifted by ``shifts_px`` in the right image's sample (their own automatic
+    verdict, or ``auto_verdict``), and the verdicts carried over as the detect job does; the
+    new detections' ids."""
+    from app.services.carry_over import carry_over_verdicts
+
+    with sessions(client)() as session:
+        first = session.get(Detection, detection_ids[0])
+        assert first is not None
+        rig_id = session.get(CameraModelSet, first.model_set_id).rig_id  # type: ignore[union-attr]
+        model_set = CameraModelSet(
+            rig_id=rig_id,
+            name="hips",
+            digest="second",
+            models=[
+                CameraModel(resolution="full", camera=c, model_type="CAHV", model_text="")
+                for c in ("left", "right")
+            ],
+        )
+        session.add(model_set)
+        session.flush()
+        ids = []
+        for detection_id, shift in zip(detection_ids, shifts_px, strict=True):
+            old = session.get(Detection, detection_id)
+            assert old is not None
+            new = Detection(
+                pose_id=old.pose_id,
+                model_set_id=model_set.id,
+                fiducial=old.fiducial,
+                ok=True,
+                detected_left_sample=old.detected_left_sample,
+                detected_left_line=old.detected_left_line,
+                detected_right_sample=(old.detected_right_sample or 0.0) + shift,
+                detected_right_line=old.detected_right_line,
+                auto_verdict=auto_verdict or old.auto_verdict,
+            )
+            session.add(new)
+            session.flush()
+            ids.append(new.id)
+        carry_over_verdicts(session=session, detection_ids=ids)
+        session.commit()
+        return ids
+
+
 def wait_for_job(
     client: TestClient,
     job_id: int,

@@ -4,59 +4,28 @@ pose within 0.5 px in both images, and not beyond; after a refit, judged poses s
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 from fastapi.testclient import TestClient
 from sqlalchemy import select
 
-from app.models import CameraModel, CameraModelSet, Detection
-from app.services.carry_over import CARRY_TOLERANCE_PX, carry_over_verdicts
+from app.models import Detection
+from app.services.carry_over import CARRY_TOLERANCE_PX
 from tests.api.test_refit import write_measured_mission
-from tests.factories import add_detection_rows, ingest, login, make_user, sessions, wait_for_job
+from tests.factories import (
+    add_detection_rows,
+    add_second_model_set,
+    ingest,
+    login,
+    make_user,
+    sessions,
+    wait_for_job,
+)
 
 
 def _judge(client: TestClient, user: str, detection_id: int, verdict: str) -> None:
     login(client, user)
     response = client.post(f"/api/v1/detections/{detection_id}/reviews", json={"verdict": verdict})
     assert response.status_code == 201, response.text
-
-
-def _second_set(client: TestClient, rows: dict[str, Any], shifts_px: list[float]) -> list[int]:
-    """Detections with a second model set of the same poses, shifted by ``shifts_px`` in the
-    right image's sample; returns their ids (carry-over already applied, as the job does)."""
-    with sessions(client)() as session:
-        model_set = CameraModelSet(
-            rig_id=rows["rig_id"],
-            name="hips",
-            digest="second",
-            models=[
-                CameraModel(resolution="full", camera=c, model_type="CAHV", model_text="")
-                for c in ("left", "right")
-            ],
-        )
-        session.add(model_set)
-        session.flush()
-        ids = []
-        for detection_id, shift in zip(rows["detection_ids"], shifts_px, strict=False):
-            old = session.get(Detection, detection_id)
-            assert old is not None
-            new = Detection(
-                pose_id=old.pose_id,
-                model_set_id=model_set.id,
-                fiducial=old.fiducial,
-                ok=True,
-                detected_left_sample=old.detected_left_sample,
-                detected_left_line=old.detected_left_line,
-                detected_right_sample=(old.detected_right_sample or 0.0) + shift,
-                detected_right_line=old.detected_right_line,
-                auto_verdict=old.auto_verdict,
-            )
-            session.add(new)
-            session.flush()
-            ids.append(new.id)
-        carry_over_verdicts(session=session, detection_ids=ids)
-        session.commit()
-        return ids
 
 
 def test_verdicts_carry_over_within_the_tolerance_only(client: TestClient) -> None:
@@ -67,7 +36,7 @@ def test_verdicts_carry_over_within_the_tolerance_only(client: TestClient) -> No
         for detection_id in rows["detection_ids"]:
             _judge(client, user, detection_id, "found")
     assert CARRY_TOLERANCE_PX == 0.5
-    near, far = _second_set(client, rows, [0.45, 0.7])
+    near, far = add_second_model_set(client, rows["detection_ids"][:2], [0.45, 0.7])
 
     carried = client.get(f"/api/v1/detections/{near}").json()
     assert carried["consensus"] == "agreed_found"
@@ -96,7 +65,7 @@ def test_a_reviewers_own_verdict_replaces_the_carried_one(client: TestClient) ->
     rows = add_detection_rows(client, poses=1, residual_mm=(12.0,))
     make_user(client, "ann")
     _judge(client, "ann", rows["detection_ids"][0], "found")
-    (near,) = _second_set(client, rows, [0.1])
+    (near,) = add_second_model_set(client, rows["detection_ids"][:1], [0.1])
     _judge(client, "ann", near, "not_found")
     review = client.get(f"/api/v1/detections/{near}/reviews").json()
     assert [(r["verdict"], r["carried_from_detection_id"]) for r in review] == [("not_found", None)]

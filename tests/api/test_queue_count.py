@@ -8,11 +8,18 @@ from pathlib import Path
 from fastapi.testclient import TestClient
 from sqlalchemy import select
 
-from app.models import CameraModel, CameraModelSet, Detection, Residual
-from app.services.carry_over import carry_over_verdicts
+from app.models import Detection, Residual, Review
 from app.services.detections import QUEUED
 from tests.api.test_refit import write_measured_mission
-from tests.factories import add_detection_rows, ingest, login, make_user, sessions, wait_for_job
+from tests.factories import (
+    add_detection_rows,
+    add_second_model_set,
+    ingest,
+    login,
+    make_user,
+    sessions,
+    wait_for_job,
+)
 
 REVIEWERS = ("ann", "bob", "cyd")
 
@@ -100,37 +107,11 @@ def test_queue_count_follows_verdicts_undo_policy_adjudication_and_carry_over(
     # A second model set of the same poses, its verdicts carried over where it matches.
     _judge(client, "cyd", ids[4])
     _judge(client, "ann", ids[4])
+    twins = add_second_model_set(client, ids, [0.0] * len(ids), auto_verdict="rejected")
     with sessions(client)() as session:
-        model_set = CameraModelSet(
-            rig_id=rows["rig_id"],
-            name="hips",
-            digest="second",
-            models=[
-                CameraModel(resolution="full", camera=c, model_type="CAHV", model_text="")
-                for c in ("left", "right")
-            ],
-        )
-        session.add(model_set)
-        session.flush()
-        twins = []
-        for old in session.scalars(select(Detection).where(Detection.id.in_(ids))):
-            twin = Detection(
-                pose_id=old.pose_id,
-                model_set_id=model_set.id,
-                fiducial=old.fiducial,
-                ok=True,
-                detected_left_sample=old.detected_left_sample,
-                detected_left_line=old.detected_left_line,
-                detected_right_sample=old.detected_right_sample,
-                detected_right_line=old.detected_right_line,
-                auto_verdict="rejected",
-            )
-            session.add(twin)
-            twins.append(twin)
-        session.flush()
-        assert carry_over_verdicts(session=session, detection_ids=[t.id for t in twins])
-        session.commit()
-        hips = model_set.id
+        hips = session.get(Detection, twins[0]).model_set_id  # type: ignore[union-attr]
+        carried = session.scalars(select(Review).where(Review.detection_id == twins[4])).all()
+        assert {r.user_id for r in carried}  # cyd's and ann's verdicts came over
     both = _assert_counts_match(client)
     new = _assert_counts_match(client, model_set_id=hips)
     assert all(n > 0 for n in new) and both == [
